@@ -5,7 +5,8 @@ Each room defines its own exception classes; they are listed here so the CLI kno
 
 from __future__ import annotations
 
+from lerobot_hube.datasets_cfg.clips import DatasetError
 from lerobot_hube.robots.spec import RobotError
 from lerobot_hube.skeleton import PoseError
 
-USER_ERRORS: tuple[type[BaseException], ...] = (RobotError, PoseError, FileNotFoundError)
+USER_ERRORS: tuple[type[BaseException], ...] = (DatasetError, RobotError, PoseError, FileNotFoundError)

@@ -23,7 +23,7 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from lerobot_hube.robots.spec import GROUPS, RobotSpec, RobotSpecError, load_spec
+from lerobot_hube.robots.spec import GROUPS, RobotSpec, RobotSpecError, canonical_name, load_spec
 from lerobot_hube.skeleton import (
     BONES,
     KEYPOINTS,
@@ -47,7 +47,11 @@ class BodyParameters:
         return {
             "name": self.name,
             "bones": [
-                {"bone": name, "type": str(self.bone_types[name]), "length_m": round(self.bone_lengths[name], 6)}
+                {
+                    "bone": name,
+                    "type": str(self.bone_types[name]),
+                    "length_m": round(self.bone_lengths[name], 6),
+                }
                 for name in self.bone_lengths
             ],
             "rest_keypoints": {
@@ -84,10 +88,15 @@ class RobotModel:
         self.q_rest = self.q_from_dict(spec.rest)
         self.lower = self.model.lowerPositionLimit.copy()
         self.upper = self.model.upperPositionLimit.copy()
-        bad = [n for n in spec.rest if not self.lower[self._joint_q[n]] - 1e-9 <= spec.rest[n] <= self.upper[self._joint_q[n]] + 1e-9]
+        bad = [
+            n
+            for n in spec.rest
+            if not self.lower[self._joint_q[n]] - 1e-9 <= spec.rest[n] <= self.upper[self._joint_q[n]] + 1e-9
+        ]
         if bad:
             raise RobotSpecError(f"{spec.name}: rest values outside the joint limits for {bad}")
-        self.base_rotation = np.eye(3)  # root link axes are REP-103 (x forward, z up) for every robot so far
+        # R_B: the anatomical base axes (x forward, y left, z up) in the root link's coordinates.
+        self.base_rotation = pin.rpy.rpyToMatrix(*spec.base_rpy)
         self._add_keypoint_frames()
         self.data = self.model.createData()
 
@@ -134,13 +143,19 @@ class RobotModel:
             pos_place = pf.placement * pin.SE3(np.eye(3), np.asarray(ks.offset))
             calibration = data.oMf[rf_id].rotation.T @ self.base_rotation
             rot_place = rf.placement * pin.SE3(calibration, np.zeros(3))
-            pos_ids.append(model.addFrame(pin.Frame(f"hube_pos_{k}", pf.parentJoint, pos_place, pin.FrameType.OP_FRAME)))
-            rot_ids.append(model.addFrame(pin.Frame(f"hube_rot_{k}", rf.parentJoint, rot_place, pin.FrameType.OP_FRAME)))
+            pos_ids.append(
+                model.addFrame(pin.Frame(f"hube_pos_{k}", pf.parentJoint, pos_place, pin.FrameType.OP_FRAME))
+            )
+            rot_ids.append(
+                model.addFrame(pin.Frame(f"hube_rot_{k}", rf.parentJoint, rot_place, pin.FrameType.OP_FRAME))
+            )
         self.position_frame_ids = tuple(pos_ids)
         self.rotation_frame_ids = tuple(rot_ids)
         pelvis = KEYPOINTS.index("pelvis")
         if model.frames[pos_ids[pelvis]].parentJoint != 0 or model.frames[rot_ids[pelvis]].parentJoint != 0:
-            raise RobotSpecError(f"{self.spec.name}: the pelvis keypoint must be rigidly attached to the model root")
+            raise RobotSpecError(
+                f"{self.spec.name}: the pelvis keypoint must be rigidly attached to the model root"
+            )
         data = model.createData()
         pin.framesForwardKinematics(model, data, self.q_rest)
         self.pelvis_position = data.oMf[pos_ids[pelvis]].translation.copy()
@@ -181,9 +196,14 @@ class RobotModel:
         )
 
 
-@cache
 def load_robot(name: str) -> RobotModel:
-    """The :class:`RobotModel` of robot ``name`` (cached: build once per process)."""
+    """The :class:`RobotModel` of robot ``name`` (cached: built once per process; aliases such as
+    ``gr1`` give the same object as their target)."""
+    return _load_robot(canonical_name(name))
+
+
+@cache
+def _load_robot(name: str) -> RobotModel:
     return RobotModel(load_spec(name))
 
 

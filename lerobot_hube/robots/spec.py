@@ -10,6 +10,9 @@ kinematics, never typed in.
 Spec file fields::
 
     name, title, licence, licence_url?, notes?
+    supports     what is validated on this robot (tests): any of body, clik, mujoco, render
+    base_rpy?    roll, pitch, yaw (rad) of the anatomical base frame (x forward, y left, z up) in the
+                 root link's axes; default 0 (the root link is REP-103). iCub's root is x back, y right.
     [asset]      distribution   PyPI distribution that ships the model (error names it if missing)
                  root           folder inside the distribution (relative to its install location)
                  urdf           URDF path relative to ``root``
@@ -35,7 +38,12 @@ from lerobot_hube.skeleton import KEYPOINTS
 
 SPEC_DIR = Path(str(files("lerobot_hube.robots") / "specs"))
 ARM_GROUPS = ("left_arm", "right_arm")
+# Short names users type for a robot family -> the spec file that stands for it.
+ALIASES: dict[str, str] = {"gr1": "gr1t2"}
 GROUPS = ("torso", *ARM_GROUPS)
+# What a robot can be used for: body parameters (every robot), the two-stage CLIK, a MuJoCo scene,
+# offscreen rendering. A spec lists those that are validated on it (the tests check them).
+CAPABILITIES = ("body", "clik", "mujoco", "render")
 
 
 class RobotError(Exception):
@@ -53,6 +61,10 @@ class RobotAssetMissingError(RobotError, ImportError):
 
 class RobotSpecError(RobotError, ValueError):
     """A spec file is malformed or disagrees with its model."""
+
+
+class RobotUsageError(RobotError, ValueError):
+    """A bad argument to the robots room (wrong array shape, bad image size or file type, ...)."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +95,9 @@ class AssetSpec:
     def urdf_path(self) -> Path:
         path = self.root_path() / self.urdf
         if not path.is_file():
-            raise RobotSpecError(f"URDF '{self.urdf}' not found in package '{self.distribution}' (looked at {path})")
+            raise RobotSpecError(
+                f"URDF '{self.urdf}' not found in package '{self.distribution}' (looked at {path})"
+            )
         return path
 
     def package_dir_paths(self) -> list[Path]:
@@ -102,6 +116,8 @@ class RobotSpec:
     rest: dict[str, float] = field(default_factory=dict)
     licence_url: str | None = None
     notes: str = ""
+    base_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    supports: tuple[str, ...] = ("body",)
     path: Path | None = None
 
     @property
@@ -132,14 +148,27 @@ def _parse(path: Path) -> RobotSpec:
     missing = [k for k in KEYPOINTS if k not in kp_raw]
     extra = [k for k in kp_raw if k not in KEYPOINTS]
     if missing or extra:
-        raise RobotSpecError(f"{where}: keypoints must be exactly {list(KEYPOINTS)}; missing {missing}, unknown {extra}")
+        raise RobotSpecError(
+            f"{where}: keypoints must be exactly {list(KEYPOINTS)}; missing {missing}, unknown {extra}"
+        )
     keypoints = {}
     for k in KEYPOINTS:
         entry = kp_raw[k]
         offset = tuple(float(v) for v in entry.get("offset", (0.0, 0.0, 0.0)))
         if len(offset) != 3:
             raise RobotSpecError(f"{where}: keypoints.{k}.offset must be 3 numbers (metres), got {offset}")
-        keypoints[k] = KeypointSpec(frame=entry["frame"], position_frame=entry.get("position_frame", entry["frame"]), offset=offset)  # type: ignore[arg-type]
+        keypoints[k] = KeypointSpec(
+            frame=entry["frame"], position_frame=entry.get("position_frame", entry["frame"]), offset=offset
+        )  # type: ignore[arg-type]
+    base_rpy = tuple(float(v) for v in raw.get("base_rpy", (0.0, 0.0, 0.0)))
+    if len(base_rpy) != 3:
+        raise RobotSpecError(f"{where}: base_rpy must be 3 angles (rad): roll, pitch, yaw; got {base_rpy}")
+    supports = tuple(raw.get("supports", ("body",)))
+    unknown = [c for c in supports if c not in CAPABILITIES]
+    if unknown or "body" not in supports:
+        raise RobotSpecError(
+            f"{where}: supports must include 'body' and only name {list(CAPABILITIES)}; got {list(supports)}"
+        )
     if name != path.stem:
         raise RobotSpecError(f"{where}: name '{name}' must match the file name '{path.stem}'")
     return RobotSpec(
@@ -152,6 +181,8 @@ def _parse(path: Path) -> RobotSpec:
         keypoints=keypoints,
         groups=groups,
         rest={str(k): float(v) for k, v in raw.get("rest", {}).items()},
+        base_rpy=base_rpy,  # type: ignore[arg-type]
+        supports=supports,
         path=path,
     )
 
@@ -161,10 +192,19 @@ def robot_names() -> list[str]:
     return sorted(p.stem for p in SPEC_DIR.glob("*.toml"))
 
 
+def canonical_name(name: str) -> str:
+    """The spec name for ``name`` (case-insensitive; aliases such as ``gr1`` -> ``gr1t2`` resolved)."""
+    key = name.strip().lower()
+    return ALIASES.get(key, key)
+
+
 @cache
 def load_spec(name: str) -> RobotSpec:
     """The spec of robot ``name``; :class:`UnknownRobotError` lists the known names."""
-    path = SPEC_DIR / f"{name.lower()}.toml"
+    path = SPEC_DIR / f"{canonical_name(name)}.toml"
     if not path.is_file():
-        raise UnknownRobotError(f"unknown robot '{name}'; known robots: {', '.join(robot_names())}")
+        aliases = ", ".join(f"{a} = {t}" for a, t in ALIASES.items())
+        raise UnknownRobotError(
+            f"unknown robot '{name}'; known robots: {', '.join(robot_names())} (aliases: {aliases})"
+        )
     return _parse(path)
