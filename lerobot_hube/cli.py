@@ -41,9 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     except Exception as exc:
-        from lerobot_hube.errors import USER_ERRORS
+        from lerobot_hube.errors import user_errors
 
-        if isinstance(exc, USER_ERRORS):
+        if isinstance(exc, user_errors()):
             print(f"hube: error: {exc}", file=sys.stderr)
             return 2
         raise

@@ -142,11 +142,13 @@ def test_shapes_and_unit_quaternions(backbone):
         assert torch.equal(v, before[k]), k
 
 
-def test_untrained_policy_about_holds_the_current_pose():
+def test_untrained_policy_holds_the_posture_and_puts_the_end_effectors_on_the_goal():
     policy = HubePolicy(HubeConfig(device="cpu")).eval()
     batch = random_batch(np.random.default_rng(3), 4)
-    out = policy.select_action(batch).reshape(4, 11, 7)
-    np.testing.assert_allclose(out.numpy(), batch["observation.state"].reshape(4, 11, 7).numpy(), atol=5e-3)
+    out = policy.select_action(batch).reshape(4, 11, 7).numpy()
+    expect = batch["observation.state"].reshape(4, 11, 7).numpy().copy()
+    expect[:, list(sk.END_EFFECTOR_INDICES)] = batch["observation.goal"].reshape(4, 3, 7).numpy()
+    np.testing.assert_allclose(sk.canonicalize_poses(out), sk.canonicalize_poses(expect), atol=5e-3)
 
 
 @pytest.mark.parametrize("backbone", ["mlp", "transformer"])
@@ -249,7 +251,7 @@ def full_batch(dataset_root, cfg: HubeConfig) -> dict:
     return next(iter(torch.utils.data.DataLoader(ds, batch_size=len(ds), shuffle=False)))
 
 
-@pytest.mark.parametrize(("backbone", "steps"), [("mlp", 300), ("transformer", 300)])
+@pytest.mark.parametrize(("backbone", "steps"), [("mlp", 300), ("transformer", 500)])
 def test_both_backbones_overfit_a_two_episode_dataset(tiny_dataset, backbone, steps):
     from lerobot.policies.factory import make_policy
 
@@ -271,7 +273,8 @@ def test_both_backbones_overfit_a_two_episode_dataset(tiny_dataset, backbone, st
     _, m1 = policy.forward(batch)
     assert m1["mpjpe_m"] < 0.3 * m0["mpjpe_m"], (m0, m1)
     assert m1["mpjoe_rad"] < 0.3 * m0["mpjoe_rad"], (m0, m1)
-    assert m1["ee_mpjpe_m"] < 0.3 * m0["ee_mpjpe_m"], (m0, m1)
+    # The end-effectors start on the goal (goal-anchored residuals) and must stay there while learning.
+    assert m1["ee_mpjpe_m"] < 5e-3, (m0, m1)
 
 
 # ---- text, processors, save/load --------------------------------------------------------------

@@ -55,8 +55,10 @@ class HubeConfig(PreTrainedConfig):
         hindsight_horizon: H of the hindsight training (Eq. 4): each sample draws k ~ U{1..H} among the
             non-padded future frames, goal = end-effectors of s_{t+k}, target = s_{t+k}. H = 1 is the
             fixed-frequency training of the paper's ablation (goal and target are the dataset's t+1).
-        predict_residual: predict the change from the current pose (in the pelvis frame) rather than
-            the pose itself; a zero-initialised head then starts as "hold the current pose".
+        predict_residual: predict changes rather than poses (in the pelvis frame): for the
+            end-effectors from the goal (hindsight makes the target's end-effectors the goal), for the
+            other keypoints from the current pose. A near-zero head then starts as "hold the posture,
+            put head and hands on the goal".
         position_scale: metres per network unit for positions in the pelvis frame (inputs are divided
             by it; without predict_residual, predicted positions are multiplied by it).
         residual_position_scale: metres per network unit of a predicted position change (residual mode):

@@ -18,6 +18,7 @@ LeRobot's ``action_delta_indices``, each sample draws k ~ U{1..H} among its non-
 trains on goal = end-effectors(s_{t+k}), target = s_{t+k}.
 """
 
+import json
 import logging
 import math
 from pathlib import Path
@@ -117,6 +118,7 @@ class HubeNet(nn.Module):
             "input_mask", torch.cat((vis, torch.ones(len(_EE))))[None, :, None], persistent=False
         )
         self.register_buffer("visible", vis[None, :, None], persistent=False)
+        self.register_buffer("ee_index", torch.tensor(_EE), persistent=False)
         # Residual base of hidden keypoints: position 0, identity rotation.
         identity = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
         self.register_buffer("hidden_base", ((1.0 - vis)[:, None] * identity)[None], persistent=False)
@@ -212,6 +214,10 @@ class HubeNet(nn.Module):
             delta = self.head(h[:, 1 : 1 + NUM_KEYPOINTS])
         if c.predict_residual:
             base = local_in[:, :NUM_KEYPOINTS] * self.visible + self.hidden_base
+            # The target's end-effectors are the goal (hindsight: goal = EE(s_{t+k})), so their
+            # residuals start from the goal, not from the current pose: reaching the goal is the
+            # default and the network spends its capacity on the rest of the body.
+            base = base.index_copy(1, self.ee_index, local_in[:, NUM_KEYPOINTS:])
         else:
             base = self.identity_base.expand(b, -1, -1)
         pos = base[..., :3] + delta[..., :3] * self.output_scale[:3]
@@ -600,6 +606,16 @@ def _summarise_dataset(meta: Any | None) -> dict | None:
             bodies.extend(str(b) for b in eps[col] if b is not None)
     except Exception:
         pass
+    if not bodies:
+        # HPose datasets record each episode's body in a sidecar beside LeRobot's metadata
+        # (the file format is the contract; policies do not import the dataset room).
+        sidecar = Path(str(getattr(meta, "root", ""))) / "meta" / "hpose_episodes.jsonl"
+        try:
+            for line in sidecar.read_text().splitlines():
+                if line.strip():
+                    bodies.append(str(json.loads(line).get("body")))
+        except (OSError, ValueError):
+            pass
     if not bodies and getattr(meta, "robot_type", None):
         bodies = [str(meta.robot_type)]
     summary["bodies"] = sorted(set(bodies))
