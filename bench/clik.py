@@ -10,6 +10,8 @@ targets by forward kinematics and solved frame by frame by:
 * ``mink_warm``        mink (MuJoCo kinematics, one QP per iteration, daqp), warm start
 * ``pink_warm``        pin-pink (Pinocchio kinematics, one QP per iteration, daqp), warm start
 * ``two_stage_cold_restarts`` (only with ``--methods``) cold, plus up to 8 random restarts per frame
+* ``two_stage_solve_cold`` (only with ``--methods``) ``TwoStageCLIK.solve_cold`` on every frame: the
+  robust first-pose solve (up to 32 random restarts, each arm keeping its best attempt)
 
 Every method stops on the same rule: every keypoint within 1 mm and 0.01 rad, or stalled (a step
 that lowers the weighted squared residual by less than 0.1%; our solvers also stop when their
@@ -20,11 +22,15 @@ alike by Pinocchio forward kinematics of the joint vector it returned. Timings a
 frame (target conversion included), reported as median / p90 ms and as ratios against
 ``two_stage_warm`` measured in the same run; the methods take turns, so a load that
 comes and goes on a shared machine affects them alike (per trajectory by default; ``--interleave
-frame`` alternates every frame, which leaves every method's caches colder).
+frame`` alternates every frame, which leaves every method's caches colder). With ``--repeat N`` every
+trajectory is solved N times (from the same starts: the solvers are deterministic, but for the
+restarts' random draws) and each frame is timed by its fastest solve, as ``timeit`` does: on a
+machine shared with other work this filters out preemption and busy sibling hyperthreads.
 
     python bench/clik.py                      # G1, H1, TALOS, GR1; 300 frames each
     python bench/clik.py --robots g1 --frames 200 --json
     python bench/clik.py --noise-mm 5 --noise-rad 0.02   # unreachable targets (stop on stall)
+    python bench/clik.py --frames 600 --trajectories 6 --repeat 3 --json   # steadier on a busy machine
 
 Columns: median / p90 ms per frame, success (share of frames with every keypoint within 1 mm and
 0.01 rad), mean steps per frame, mean keypoint position error (mm) and angle (rad) against the
@@ -67,6 +73,7 @@ METHODS = (
     "mink_warm",
     "pink_warm",
     "two_stage_cold_restarts",
+    "two_stage_solve_cold",
 )
 DEFAULT_METHODS = METHODS[:5]
 BASELINE = "two_stage_warm"
@@ -390,6 +397,8 @@ def bench_robot(name: str, frames: int, trajectories: int, seed: int, methods: l
             solvers[m] = TwoStageCLIK(robot, cfg, warm_start=False)
         elif m == "two_stage_cold_restarts":
             solvers[m] = TwoStageCLIK(robot, replace(cfg, restarts=8), warm_start=False)
+        elif m == "two_stage_solve_cold":
+            solvers[m] = TwoStageCLIK(robot, cfg)
         elif m == "single_stage_warm":
             solvers[m] = SingleStageCLIK(robot, cfg)
         elif m == "mink_warm":
@@ -416,15 +425,20 @@ def bench_robot(name: str, frames: int, trajectories: int, seed: int, methods: l
     violations = dict.fromkeys(names, 0)
     worst = dict.fromkeys(names, 0.0)  # largest joint-limit excess (rad)
 
-    def run(m: str, target: np.ndarray) -> None:
+    def run(m: str, target: np.ndarray, record: bool) -> None:
         solver = solvers[m]
         t0 = time.perf_counter()
-        if m.startswith(("two", "single")):
+        if m == "two_stage_solve_cold":
+            res = solver.solve_cold(target)
+            q, n = res.q, res.iterations
+        elif m.startswith(("two", "single")):
             res = solver.solve(target)
             q, n = res.q, res.iterations
         else:
             q, n = solver.solve(target)
         times[m].append(time.perf_counter() - t0)
+        if not record:  # a repeat: the same frame from the same start, only the time is new
+            return
         good, mean_p, mean_a = _check(robot, q, target, cfg, data)
         ok[m] += good
         err_p[m].append(mean_p)
@@ -434,20 +448,28 @@ def bench_robot(name: str, frames: int, trajectories: int, seed: int, methods: l
         violations[m] += int(over > 0.0)
         worst[m] = max(worst[m], over)
 
-    turn = 0
-    for traj in trajs:
-        for solver in solvers.values():
-            solver.reset()  # every trajectory starts at rest
-        if args.interleave == "frame":
-            for target in traj:
-                for m in names[turn % len(names) :] + names[: turn % len(names)]:
-                    run(m, target)
-                turn += 1
-        else:
-            for m in names[turn % len(names) :] + names[: turn % len(names)]:
+    repeats = []
+    for rep in range(args.repeat):
+        times = {m: [] for m in names}
+        turn = 0
+        for traj in trajs:
+            for solver in solvers.values():
+                solver.reset()  # every trajectory starts at rest
+            if args.interleave == "frame":
                 for target in traj:
-                    run(m, target)
-            turn += 1
+                    for m in names[turn % len(names) :] + names[: turn % len(names)]:
+                        run(m, target, rep == 0)
+                    turn += 1
+            else:
+                for m in names[turn % len(names) :] + names[: turn % len(names)]:
+                    for target in traj:
+                        run(m, target, rep == 0)
+                turn += 1
+        repeats.append(times)
+    # With --repeat N every frame is solved N times from the same start (the solvers are
+    # deterministic): its time is the fastest of the N, which filters out the other work on a
+    # shared machine (preemption, a busy sibling hyperthread) as timeit does.
+    times = {m: list(np.min([r[m] for r in repeats], axis=0)) for m in names}
     out: dict[str, dict] = {}
     for m in names:
         ms = np.array(times[m]) * 1e3
@@ -497,6 +519,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--methods", default=",".join(DEFAULT_METHODS), help=f"comma-separated subset of {','.join(METHODS)}"
+    )
+    parser.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="solve every trajectory this many times and time each frame by its fastest solve",
     )
     parser.add_argument("--peer-lm-damping", type=float, default=0.0, help="mink/pink FrameTask lm_damping")
     parser.add_argument("--peer-damping", type=float, default=1e-6, help="mink/pink solve_ik damping")
@@ -554,6 +582,7 @@ def main(argv: list[str] | None = None) -> int:
                     "frames": args.frames,
                     "trajectories": args.trajectories,
                     "interleave": args.interleave,
+                    "repeat": args.repeat,
                     "seed": args.seed,
                     "results": results,
                 }

@@ -147,6 +147,27 @@ def test_frame_jacobians_match_finite_differences_of_frame_placements() -> None:
                 )
 
 
+@pytest.mark.parametrize("name", ROBOTS)
+def test_kinematics_views_follow_pinocchio_data(name: str) -> None:
+    """The solver reads joint placements and the joint Jacobian through numpy views of pin.Data:
+    after every computeJointJacobians they must hold what Pinocchio's own accessors return."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(1)
+    for stage in TwoStageCLIK(robot).stages + SingleStageCLIK(robot).stages:
+        kin = stage.kin
+        for q_full in smooth_joint_trajectory(robot, 80, rng)[40::20]:
+            q = q_full[stage.full_index]
+            kin.compute(q)
+            x = kin.placements()
+            for j in range(stage.model.njoints):
+                m = kin.data.oMi[j]
+                np.testing.assert_array_equal(x[12 * j : 12 * j + 9].reshape(3, 3).T, m.rotation)
+                np.testing.assert_array_equal(x[12 * j + 9 : 12 * j + 12], m.translation)
+            assert x[-1] == 1.0
+            want = pin.computeJointJacobians(stage.model, stage.model.createData(), q)
+            np.testing.assert_array_equal(kin.J, np.reshape(want, (6, stage.nv)))
+
+
 def test_reduced_models_built_once_and_keep_keypoint_frames() -> None:
     a, b = TwoStageCLIK("g1"), TwoStageCLIK("g1")
     plans = _stage_plans("g1", "two_stage")
@@ -247,6 +268,50 @@ def test_random_restarts_never_make_a_cold_solve_worse() -> None:
         assert b.iterations > a.iterations
         improved += b.converged
     assert improved >= 1
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_solve_cold_reaches_first_poses_far_from_rest(name: str) -> None:
+    """The first pose of a sequence, far from rest and with no previous solution: ``solve_cold``
+    converges where a cold solve from rest ends in a local minimum, stays within the limits, reports
+    the real residuals, and leaves the solver warm-started on its answer."""
+    robot = load_robot(name)
+    rng = np.random.default_rng(6)  # from rest, 1 (G1), 11 (H1), 1 (TALOS), 8 (GR1) of these 18 converge
+    # Poses 2-5 s into random trajectories (the ramp out of rest takes 1.5 s).
+    targets = np.concatenate(
+        [robot.keypoint_trajectory(smooth_joint_trajectory(robot, 150, rng))[60::15] for _ in range(3)]
+    )
+    plain = TwoStageCLIK(robot, warm_start=False)
+    solver = TwoStageCLIK(robot)
+    from_rest = 0
+    for t in targets:
+        first = plain.solve(t)
+        from_rest += first.converged
+        res = solver.solve_cold(t)
+        assert res.converged, (res.max_position_error, res.max_angle_error)
+        assert _within_limits(robot, res.q)
+        assert res.iterations >= first.iterations  # the first try is the cold solve from rest
+        pe, ang = _fk_errors(robot, res.q, t)
+        np.testing.assert_allclose(res.position_error, pe, atol=1e-9)
+        np.testing.assert_allclose(res.angle_error, ang, atol=1e-6)
+        again = solver.solve(t)  # warm from the cold answer: already there
+        assert again.converged and again.iterations <= 2
+        np.testing.assert_allclose(again.q, res.q, atol=1e-2)
+    assert from_rest < len(targets), "expected some of these poses to defeat a cold solve from rest"
+
+
+def test_solve_cold_is_seeded_and_never_worse_than_a_cold_solve() -> None:
+    robot = load_robot("g1")
+    targets = robot.keypoint_trajectory(smooth_joint_trajectory(robot, 150, np.random.default_rng(5)))[60::20]
+    for solver_cls in (TwoStageCLIK, SingleStageCLIK):
+        a, b = solver_cls(robot), solver_cls(robot)
+        plain = solver_cls(robot, warm_start=False)
+        score = lambda r: max(r.max_position_error / 1e-3, r.max_angle_error / 1e-2)  # noqa: E731
+        for t in targets:
+            ra, rb = a.solve_cold(t, tries=4, seed=3), b.solve_cold(t, tries=4, seed=3)
+            np.testing.assert_array_equal(ra.q, rb.q)  # same seed, same answer
+            assert _within_limits(robot, ra.q)
+            assert score(ra) <= score(plain.solve(t)) + 1e-12
 
 
 # -- bad input ------------------------------------------------------------------------------------

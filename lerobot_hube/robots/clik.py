@@ -58,13 +58,15 @@ Stage 2 is built with the torso locked at the rest configuration; its targets ar
 torso motion instead of rebuilding: a frame ``f`` whose deepest torso ancestor joint is ``a`` has,
 in the full model, ``M_f(q) = oMi_a(q_torso) oMi_a(q_rest)^-1 M^red_f(q_arm)``, so stage 2 solves
 against ``C_a^-1 T*`` with ``C_a = oMi_a(q_torso) oMi_a(q_rest)^-1`` (rigid, so the residual norms are
-the same). Per iteration there is one ``forwardKinematics`` and, when a step is taken, one
-``computeJointJacobians`` call, one placement and one frame-Jacobian call per distinct moving frame
-(frames shared by keypoints and frames fixed in a stage are evaluated once), and numpy work batched
-over all keypoints at once (one matmul gives every ``log3``). With warm start each stage reuses the
-kinematics of its previous solution, so a tracked frame that needs one step per stage costs two
-kinematics and two Jacobian evaluations in all (about 0.15 ms on G1 on a 2-core Xeon; see
-``bench/clik.py``).
+the same). Per evaluation there is one Pinocchio call, ``computeJointJacobians`` (placements and
+joint Jacobian together), read through numpy views of ``pin.Data`` (no call per frame), and a fixed
+handful of numpy calls whatever the number of keypoints: every keypoint residual comes out of one
+matmul, because frame positions and ``R_f R*^T`` are linear in the joint placements (see
+:class:`_Stage`), and the frame Jacobians are one matmul of the joint Jacobian. With warm start each
+stage reuses the kinematics of its previous solution, so a tracked frame that needs one step per
+stage costs two kinematics evaluations in all (about 0.11 ms on G1 on a 2-core Xeon, about 4x
+faster than mink at the same stopping rule; see ``bench/clik.py``). :meth:`TwoStageCLIK.solve_cold` puts
+the robot into an arbitrary first pose (random restarts, each arm keeping its best attempt).
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -187,6 +190,7 @@ def _quat_map() -> np.ndarray:
 _QUAT_MAP = _quat_map()
 _QUAT_MAP_T = _QUAT_MAP[:, [0, 3, 6, 1, 4, 7, 2, 5, 8]]
 _ONES3 = np.ones(3)
+_ONE = np.ones(1)
 _ONES4 = np.ones(4)
 # Squared-norm bounds equivalent to validate_poses' |norm - 1| <= 1e-3 (its default unit_tol).
 _UNIT_LO, _UNIT_HI = (1.0 - 1e-3) ** 2, (1.0 + 1e-3) ** 2
@@ -237,13 +241,54 @@ def _solve_spd(h: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(h, g, rcond=None)[0]
 
 
-@dataclass
-class _StageOutcome:
+class _StageOutcome(NamedTuple):  # a NamedTuple: a third of a dataclass's construction time
     q: np.ndarray  # reduced coordinates
     position_error: np.ndarray  # (K,) m
     angle_error: np.ndarray  # (K,) rad
     steps: int
     success: bool
+
+
+class _Kinematics:
+    """A stage's ``pin.Data`` with a numpy view onto the joint placements and the joint Jacobian.
+
+    One ``pin.computeJointJacobians(model, data, q)`` call computes both the joint placements
+    ``oMi`` (forward kinematics) and the WORLD-frame joint Jacobian ``data.J`` (6, nv). The bindings
+    return ``data.oMi[j].rotation`` / ``.translation`` and ``data.J`` as views onto that memory, and
+    ``data.oMi`` is one contiguous array of SE3 (a rotation, column-major, then a translation: 12
+    doubles each), so a single strided view reads every placement: an evaluation copies them with
+    one ``np.concatenate`` (no Python call per joint or frame). The constructor checks that layout
+    against the per-joint values and otherwise falls back to one view per rotation and translation
+    (the same values, a few microseconds slower). The views do not keep ``data`` alive: this object
+    holds both.
+    """
+
+    def __init__(self, model: pin.Model):
+        self.model = model
+        self.data = model.createData()
+        oMi = self.data.oMi
+        n = model.njoints
+        # Eigen stores a rotation column-major: R.T is C-contiguous and its (9,) reshape is a view
+        # whose element 3c + a is R[a, c].
+        per_joint = [v for j in range(n) for v in (oMi[j].rotation.T.reshape(9), oMi[j].translation)]
+        self.J = self.data.J.reshape(6, model.nv)  # nv = 1 comes back as (6,); still a view
+        self.compute(pin.neutral(model) + 0.1)
+        want = np.concatenate([*(np.array(v) for v in per_joint), [1.0]])
+        whole = np.lib.stride_tricks.as_strided(per_joint[0], shape=(12 * n,), strides=(8,), writeable=False)
+        self._views = [whole, _ONE]
+        if not np.array_equal(self.placements(), want):
+            self._views = [*per_joint, _ONE]
+        if not (np.array_equal(self.placements(), want) and np.shares_memory(self.J, self.data.J)):
+            raise RuntimeError("pinocchio bindings no longer return data.oMi / data.J by reference")
+
+    def compute(self, q: np.ndarray) -> None:
+        """Joint placements and joint Jacobian at ``q`` (reduced coordinates, rad)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+
+    def placements(self) -> np.ndarray:
+        """Snapshot (12 njoints + 1,): every joint's rotation (column-major) then translation (m),
+        then a 1 (so that the last row of a linear map is its bias)."""
+        return np.concatenate(self._views)
 
 
 class _Stage:
@@ -253,6 +298,21 @@ class _Stage:
     stage moves (stage 2, see the module doc); empty when the stage moves every joint its keypoints
     depend on. The reduced model and tables are built once (:func:`_stage_plans`); :meth:`clone`
     gives each solver its own ``pin.Data`` and buffers.
+
+    Evaluation (one residual, and the Jacobian when a step is taken) is a handful of numpy calls
+    whatever the number of keypoints: a keypoint frame ``f`` on joint ``j`` with fixed placement
+    ``(R_o, t_o)`` has ``p_f = R_j t_o + p_j`` and ``R_f R*^T = R_j (R_o R*^T)``, both *linear* in the
+    entries of the joint placement ``(R_j, p_j)``. So with ``x`` the gathered placements of the
+    stage's joints (:class:`_Kinematics`, which appends a 1 so that the last row of ``A`` is the
+    bias), one matmul ``y = x A`` gives every position residual
+    ``e_p`` and, for every keypoint, ``[vee(E - E^T) / 2, (tr E - 1) / 2] = [sin(theta) u, cos(theta)]``
+    of ``E = R_f R*^T`` (whence ``theta`` and ``log3(E) = theta u``). The position columns of ``A``
+    are constant; the orientation columns depend on ``R*`` and are rewritten once per solve (one
+    batched matmul). The frame Jacobians come from the joint Jacobian ``J`` (WORLD frame: the
+    velocity of the point at the world origin): a point ``p`` on the body moves with
+    ``J_v - [p]x J_w`` and turns with ``J_w``, restricted to the joints that support its body, so the
+    stacked (6K, nv) Jacobian is ``(L(p) @ J) * M`` with ``L`` the (6K, 6) stack of ``[I, -[p_k]x]``
+    and ``[0, I]`` rows and ``M`` the support mask times the row weights.
     """
 
     def __init__(
@@ -273,74 +333,110 @@ class _Stage:
         self.full_index = np.array(
             [robot.joint_index(model.names[j]) for j in range(1, model.njoints)], dtype=np.int64
         )
-        self.nv = model.nv
+        self.nv = nv = model.nv
         self.lower = robot.lower[self.full_index].copy()
         self.upper = robot.upper[self.full_index].copy()
+        k = self._k = len(keypoints)
 
-        # Distinct frames: two keypoints may share one (on G1 the wrist and hand positions), and
-        # frames fixed to the stage's base (parent joint 0) never need kinematics.
-        rest_data = model.createData()
-        pin.framesForwardKinematics(model, rest_data, robot.q_rest[self.full_index])
-        frame_keys: dict[tuple, int] = {}
-        frame_ids: list[int] = []
-        frame_names: list[str] = []
-
-        def frame_index(name: str) -> int:
+        def frame(name: str) -> pin.Frame:
             if not model.existFrame(name):
                 raise RobotError(
                     f"{robot.spec.name}: keypoint frame '{name}' is missing from the reduced model"
                 )
-            fid = model.getFrameId(name)
-            fr = model.frames[fid]
-            key = (int(fr.parentJoint), np.round(fr.placement.homogeneous, 12).tobytes())
-            if key not in frame_keys:
-                frame_keys[key] = len(frame_ids)
-                frame_ids.append(fid)
-                frame_names.append(name)
-            return frame_keys[key]
+            return model.frames[model.getFrameId(name)]
 
-        pos_frame = [frame_index(f"hube_pos_{k}") for k in keypoints]
-        rot_frame = [frame_index(f"hube_rot_{k}") for k in keypoints]
-        nf = len(frame_ids)
-        # Moving frames first, so that per-iteration updates write one contiguous slice.
-        order = sorted(range(nf), key=lambda i: model.frames[frame_ids[i]].parentJoint == 0)
-        new_index = {old: new for new, old in enumerate(order)}
-        frame_ids = [frame_ids[i] for i in order]
-        frame_names = [frame_names[i] for i in order]
-        self.pos_frame = np.array([new_index[i] for i in pos_frame], dtype=np.int64)
-        self.rot_frame = np.array([new_index[i] for i in rot_frame], dtype=np.int64)
-        self._n_moving = sum(model.frames[f].parentJoint != 0 for f in frame_ids)
-        self._moving_ids = frame_ids[: self._n_moving]
-        self._frame_ids = frame_ids
-        # Persistent buffers: fixed frames keep their constant placement and a zero Jacobian.
-        self._H = np.stack([rest_data.oMf[f].homogeneous for f in frame_ids])
-        self._J = np.zeros((nf, 6, self.nv))
-        # Rows of the stacked Jacobian in the flattened (nf * 6, nv) buffer: position rows of every
-        # keypoint's position frame, then orientation rows of its orientation frame.
-        self._rows = np.concatenate(
-            (
-                (self.pos_frame[:, None] * 6 + np.arange(3)).ravel(),
-                (self.rot_frame[:, None] * 6 + 3 + np.arange(3)).ravel(),
-            )
-        )
+        pos_frames = [frame(f"hube_pos_{kp}") for kp in keypoints]
+        rot_frames = [frame(f"hube_rot_{kp}") for kp in keypoints]
+        # x holds every joint's placement (joint 0, the stage's fixed base, for frames that no joint
+        # of this stage moves): joint j at x[12 j : 12 j + 12].
+        self._rot_slot = np.array([int(f.parentJoint) for f in rot_frames], dtype=np.int64)
+        self._rot_offset = np.stack([f.placement.rotation for f in rot_frames])  # (K, 3, 3)
         # Success is judged on the keypoints this stage can move (a fixed one cannot improve).
-        movable = (self.pos_frame < self._n_moving) | (self.rot_frame < self._n_moving)
+        movable = np.array(
+            [p.parentJoint != 0 or r.parentJoint != 0 for p, r in zip(pos_frames, rot_frames, strict=True)]
+        )
         self.movable = movable
         self._check = None if movable.all() else np.flatnonzero(movable)
 
-        # Anchor of every frame: its deepest ancestor joint among ``anchors`` (-1: none).
-        self.anchor_names = anchors
+        # y = x A, x = [placements (12 njoints,), 1], y = [e_p (3K) | sin(theta) u (3K) | cos(theta) (K)];
+        # the last row of A is the bias b.
+        n_x, n_y = 12 * model.njoints, 7 * k
+        A = np.zeros((n_x + 1, n_y))
+        A[n_x, 6 * k :] = -0.5  # cos(theta) = (tr E - 1) / 2
+        for i, f in enumerate(pos_frames):
+            base, t = 12 * int(f.parentJoint), f.placement.translation
+            for a in range(3):  # p[a] = sum_c R[a, c] t[c] + p_j[a]
+                A[base + a + 3 * np.arange(3), 3 * i + a] = t
+                A[base + 9 + a, 3 * i + a] = 1.0
+        # Orientation columns: entry (a, c, i) of keypoint k is sum_{d, b} rt[d, b] R_o[c, d] LOG[3a + b, i]
+        # (rt = R*^T), so its 36 coefficients are rt.ravel() @ T_k, T_k (9, 36) built here.
+        log = _LOG_MAP.reshape(3, 3, 4)
+        self._rot_map = np.stack(
+            [np.einsum("cd,abi->dbaci", r, log).reshape(9, 36) for r in self._rot_offset]
+        )  # (K, 9, 36): one batched matmul per solve
+        rot_index = []
+        for kk in range(k):
+            base = 12 * self._rot_slot[kk]
+            for a in range(3):
+                for c in range(3):
+                    for i in range(4):
+                        col = 3 * k + 3 * kk + i if i < 3 else 6 * k + kk
+                        rot_index.append((base + a + 3 * c) * n_y + col)
+        self._rot_index = np.array(rot_index, dtype=np.int64)
+        self._A = A
+
+        # L (6K, 6): rows [I, -[p_k]x] (positions), [0, I] (orientations); the -[p]x entries are
+        # rewritten from the frame positions before each Jacobian.
+        L = np.zeros((6 * k, 6))
+        for kk in range(k):
+            L[3 * kk + np.arange(3), np.arange(3)] = 1.0
+            L[3 * k + 3 * kk + np.arange(3), 3 + np.arange(3)] = 1.0
+        self._L = L
+        self._fac = np.zeros((2 * k, 1))
+        skew = (
+            (0, 1, 2, 1.0),
+            (0, 2, 1, -1.0),
+            (1, 0, 2, -1.0),
+            (1, 2, 0, 1.0),
+            (2, 0, 1, 1.0),
+            (2, 1, 0, -1.0),
+        )
+        self._skew_index = np.array(
+            [(3 * kk + a) * 6 + 3 + b for kk in range(k) for a, b, _, _ in skew], dtype=np.int64
+        )
+        self._skew_source = np.array([3 * kk + s for kk in range(k) for _, _, s, _ in skew], dtype=np.int64)
+        self._skew_sign = np.array([sg for _ in range(k) for *_, sg in skew])
+
+        # Support masks (6K, nv): the columns of the joints that move each row's body.
+        def support(joint: int) -> np.ndarray:
+            m = np.zeros(nv)
+            for jj in model.supports[joint]:
+                if jj > 0:
+                    m[model.joints[jj].idx_v : model.joints[jj].idx_v + model.joints[jj].nv] = 1.0
+            return m
+
+        self._support = np.concatenate(
+            (
+                np.repeat([support(int(f.parentJoint)) for f in pos_frames], 3, axis=0),
+                np.repeat([support(int(f.parentJoint)) for f in rot_frames], 3, axis=0),
+            )
+        ).reshape(6 * k, nv)
+
+        # Anchor of every keypoint frame: its deepest ancestor joint among ``anchors`` (-1: none).
         anchor_ids = [full.getJointId(a) for a in anchors]
-        frame_anchor = np.full(nf, -1, dtype=np.int64)
-        for i, name in enumerate(frame_names):
-            support = list(full.supports[full.frames[full.getFrameId(name)].parentJoint])
-            inside = [a for a, aid in enumerate(anchor_ids) if aid in support]
-            if inside:
-                frame_anchor[i] = max(inside, key=lambda a: support.index(anchor_ids[a]))
+
+        def anchor_of(name: str) -> int:
+            support_ = list(full.supports[full.frames[full.getFrameId(name)].parentJoint])
+            inside = [a for a, aid in enumerate(anchor_ids) if aid in support_]
+            return max(inside, key=lambda a: support_.index(anchor_ids[a])) if inside else -1
+
+        pos_anchor = np.array([anchor_of(f"hube_pos_{kp}") for kp in keypoints], dtype=np.int64)
+        rot_anchor = np.array([anchor_of(f"hube_rot_{kp}") for kp in keypoints], dtype=np.int64)
         # Keep only the anchors some frame uses (on G1 only the waist pitch joint, the chest).
-        used = sorted({int(a) for a in frame_anchor if a >= 0})
+        used = sorted({int(a) for a in np.concatenate((pos_anchor, rot_anchor)) if a >= 0})
         remap = {a: i for i, a in enumerate(used)}
-        frame_anchor = np.array([remap.get(int(a), -1) for a in frame_anchor], dtype=np.int64)
+        pos_anchor = np.array([remap.get(int(a), -1) for a in pos_anchor], dtype=np.int64)
+        rot_anchor = np.array([remap.get(int(a), -1) for a in rot_anchor], dtype=np.int64)
         self.anchor_names = tuple(anchors[a] for a in used)
         anchor_ids = [anchor_ids[a] for a in used]
         full_rest = full.createData()
@@ -349,12 +445,11 @@ class _Stage:
         # Per anchor in use: (anchor, keypoint rows of its position frames, of its rotation frames);
         # ``slice(None)`` when it covers every keypoint (the usual case: one anchor, the chest).
         groups_ = []
-        k = len(keypoints)
-        for a in sorted(set(frame_anchor[self.pos_frame]) | set(frame_anchor[self.rot_frame])):
+        for a in sorted(set(pos_anchor) | set(rot_anchor)):
             if a < 0:
                 continue
-            pi = np.flatnonzero(frame_anchor[self.pos_frame] == a)
-            ri = np.flatnonzero(frame_anchor[self.rot_frame] == a)
+            pi = np.flatnonzero(pos_anchor == a)
+            ri = np.flatnonzero(rot_anchor == a)
             groups_.append((int(a), slice(None) if len(pi) == k else pi, slice(None) if len(ri) == k else ri))
         self._anchor_rows = groups_
         self._single_anchor = (
@@ -362,29 +457,34 @@ class _Stage:
             if len(groups_) == 1 and isinstance(groups_[0][1], slice) and isinstance(groups_[0][2], slice)
             else None
         )
-        self._eye = np.eye(self.nv)
-        self.data = model.createData()
-        self._aux = model.createData()  # for the public evaluate(): never disturbs the solver's cache
-        self._last: tuple | None = None
+        self.kin = _Kinematics(model)
+        self._aux = _Kinematics(model)  # for the public evaluate(): never disturbs the solver
+        self._last: tuple[np.ndarray, np.ndarray] | None = None  # (q, placements) of the last solution
+
+    @property
+    def data(self) -> pin.Data:
+        """The solver's ``pin.Data``, left at the last solution (stage 2 reads the torso from it)."""
+        return self.kin.data
 
     def clone(self) -> _Stage:
         """A copy sharing the reduced model and tables, with its own data, buffers and warm cache."""
         new = object.__new__(_Stage)
         new.__dict__.update(self.__dict__)
-        new.data = self.model.createData()
-        new._aux = self.model.createData()
-        new._H = self._H.copy()
-        new._J = self._J.copy()
+        new.kin = _Kinematics(self.model)
+        new._aux = _Kinematics(self.model)
+        new._A = self._A.copy()
+        new._L = self._L.copy()
+        new._fac = self._fac.copy()
         new._last = None
         return new
 
     def row_weights(self, config: CLIKConfig) -> tuple[np.ndarray, np.ndarray]:
-        """Weights of the Jacobian rows (6K, 1) (position rows of all keypoints, then orientation
-        rows) and of the residual rows (2K, 1) in the same layout."""
+        """Weights and support masks of the Jacobian rows (6K, nv) (position rows of all keypoints,
+        then orientation rows) and the weights of the residual rows (2K, 1) in the same layout."""
         wp = np.array([config.weights(k)[0] for k in self.keypoints])
         wr = np.array([config.weights(k)[1] for k in self.keypoints])
         w2 = np.concatenate((wp, wr))
-        return np.repeat(w2, 3)[:, None], w2[:, None]
+        return np.repeat(w2, 3)[:, None] * self._support, w2[:, None]
 
     # -- targets -------------------------------------------------------------------------------------
     def stage_targets(
@@ -410,72 +510,77 @@ class _Stage:
                 rt[ri] = rt[ri] @ rc
         return p, rt
 
+    def _target_map(self, target_p: np.ndarray, target_rt: np.ndarray, A: np.ndarray) -> None:
+        """Write the target-dependent parts of ``y = x A`` (see the class doc) into A: the orientation
+        columns and the position bias ``-p*``."""
+        coef = np.matmul(target_rt.reshape(-1, 1, 9), self._rot_map)  # (K, 1, 36)
+        A.ravel()[self._rot_index] = coef.ravel()
+        np.negative(target_p.ravel(), out=A[-1, : 3 * self._k])
+
     # -- kinematics ----------------------------------------------------------------------------------
-    def _kinematics(self, data: pin.Data, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Forward kinematics: keypoint frame positions (K, 3) and rotations (K, 3, 3)."""
-        model = self.model
-        pin.forwardKinematics(model, data, q)
-        upd = pin.updateFramePlacement
-        H = self._H
-        H[: self._n_moving] = [upd(model, data, f).homogeneous for f in self._moving_ids]
-        return H.take(self.pos_frame, axis=0)[:, :3, 3], H.take(self.rot_frame, axis=0)[:, :3, :3]
-
-    def _jacobian(self, data: pin.Data, row_w: np.ndarray) -> np.ndarray:
-        """Weighted Jacobian (6K, nv) at the kinematics held in ``data`` (position rows, then ``J_w``)."""
-        model, nv = self.model, self.nv
-        pin.computeJointJacobians(model, data)
-        gfj = pin.getFrameJacobian
-        blocks = [gfj(model, data, f, _LWA) for f in self._moving_ids]
-        J = self._J
-        J[: self._n_moving] = (
-            blocks if nv > 1 else np.reshape(blocks, (-1, 6, 1))
-        )  # nv = 1 comes back as (6,)
-        jac = J.reshape(-1, nv).take(self._rows, axis=0)
-        jac *= row_w
-        return jac
-
-    @staticmethod
     def _errors(
-        pos: np.ndarray, rot: np.ndarray, target_p: np.ndarray, target_rt: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
-        """Position residuals (K, 3) m, squared distances (K,) m^2, angles (K,) rad, and the pieces
-        of ``log3(R R*^T)`` that :meth:`_weighted` needs (only computed when a step is taken)."""
-        e_p = pos - target_p
-        e_rot = np.matmul(rot, target_rt)
-        o = e_rot.reshape(-1, 9) @ _LOG_MAP
-        w = o[:, :3]
-        s = np.sqrt((w * w) @ _ONES3)
-        c = o[:, 3] - 0.5
-        return e_p, (e_p * e_p) @ _ONES3, np.arctan2(s, c), (w, s, c, e_rot)
+        self, x: np.ndarray, A: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """From gathered placements ``x``: ``z`` (2K, 3) = ``[e_p; sin(theta) u]`` (m; -),
+        ``cos(theta)`` (K,), squared distances (K,) m^2, ``sin(theta)`` (K,) and angles (K,) rad."""
+        k = self._k
+        y = x @ A
+        z = y[: 6 * k].reshape(2 * k, 3)
+        sq = (z * z) @ _ONES3
+        s = np.sqrt(sq[k:])
+        c = y[6 * k :]
+        return z, c, sq[:k], s, np.arctan2(s, c)
 
-    @staticmethod
-    def _weighted(e_p: np.ndarray, theta: np.ndarray, aux: tuple, weights: np.ndarray) -> np.ndarray:
-        """Weighted residual rows (2K, 3) ``[w_p e_p; w_R log3(R R*^T)]`` (see :func:`log3_batch`)."""
-        w, s, c, e_rot = aux
-        vec = w * (theta / np.maximum(s, 1e-300))[:, None]
-        if min(c.tolist()) < -0.99:  # near pi: w no longer carries the axis accurately
+    def _weighted(
+        self,
+        z: np.ndarray,
+        c: np.ndarray,
+        s: np.ndarray,
+        theta: np.ndarray,
+        w: np.ndarray,
+        x: np.ndarray,
+        target_rt: np.ndarray,
+    ) -> np.ndarray:
+        """Weighted residual (6K,) ``[w_p e_p; w_R log3(R R*^T)]`` (see :func:`log3_batch`)."""
+        k = self._k
+        f = self._fac  # (2K, 1): w_p, then w_R theta / sin(theta) (s = 0 only where u's row is 0 too)
+        f[:k] = w[:k]
+        fr = f[k:, 0]
+        np.multiply(w[k:, 0], theta, out=fr)
+        np.divide(fr, np.maximum(s, 1e-300), out=fr)
+        r = z * f
+        if min(c.tolist()) < -0.99:  # near pi: sin(theta) u no longer carries the axis accurately
             for i in np.flatnonzero(c < -0.99):
-                vec[i] = pin.log3(np.ascontiguousarray(e_rot[i]))
-        r = np.concatenate((e_p, vec))
-        r *= weights
-        return r
+                j = 12 * self._rot_slot[i]
+                rot = x[j : j + 9].reshape(3, 3).T @ self._rot_offset[i] @ target_rt[i]
+                r[k + i] = w[k + i] * pin.log3(np.ascontiguousarray(rot))
+        return r.ravel()
 
-    def _residual(
-        self, pos: np.ndarray, rot: np.ndarray, target_p: np.ndarray, target_rt: np.ndarray, w: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Weighted residual rows (2K, 3), squared position errors (K,) m^2 and angles (K,) rad."""
-        e_p, pe2, theta, aux = self._errors(pos, rot, target_p, target_rt)
-        return self._weighted(e_p, theta, aux, w), pe2, theta
+    def _jacobian(
+        self, z: np.ndarray, target_p: np.ndarray, J: np.ndarray, weights: np.ndarray
+    ) -> np.ndarray:
+        """Weighted Jacobian (6K, nv) from the joint Jacobian ``J`` (6, nv, WORLD) and the position
+        residuals ``z[:K]`` (whence the frame positions): position rows, then ``J_w`` rows."""
+        p = z[: self._k].ravel() + target_p.ravel()
+        self._L.ravel()[self._skew_index] = p[self._skew_source] * self._skew_sign
+        jac = self._L @ J
+        jac *= weights
+        return jac
 
     def evaluate(
         self, q: np.ndarray, target_p: np.ndarray, target_rt: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """Unweighted residual ``[e_p; e_R]`` (6K,) (m, rad) and the solver's Jacobian (6K, nv) at ``q``
         (reduced coordinates; orientation rows ``J_w``). Uses its own data: safe between solves."""
-        pos, rot = self._kinematics(self._aux, np.asarray(q, dtype=np.float64))
+        kin = self._aux
+        kin.compute(np.asarray(q, dtype=np.float64))
+        x = kin.placements()
+        A = self._A.copy()
+        self._target_map(target_p, target_rt, A)
+        z, c, _, s, theta = self._errors(x, A)
         k = len(self.keypoints)
-        r, _, _ = self._residual(pos, rot, target_p, target_rt, np.ones((2 * k, 1)))
-        return r.ravel(), self._jacobian(self._aux, np.ones((6 * k, 1)))
+        r = self._weighted(z, c, s, theta, np.ones((2 * k, 1)), x, target_rt)
+        return r, self._jacobian(z, target_p, kin.J, self._support)
 
     def residual_jacobian(self, q: np.ndarray, target_p: np.ndarray, target_rt: np.ndarray) -> np.ndarray:
         """The exact Jacobian (6K, nv) of :meth:`evaluate`'s residual, with ``Jl^-1(e_R) J_w`` on the
@@ -516,9 +621,14 @@ class _Stage:
         return clamped
 
     # -- solve ---------------------------------------------------------------------------------------
+    def start(self, q_full: np.ndarray, resume: bool) -> np.ndarray | None:
+        """This stage's start (reduced coordinates) from a full configuration; None when it resumes
+        from its own last solution (see :meth:`solve`)."""
+        return None if resume and self._last is not None else q_full[self.full_index]
+
     def solve(
         self,
-        q0: np.ndarray,
+        q0: np.ndarray | None,
         target_p: np.ndarray,
         target_rt: np.ndarray,
         config: CLIKConfig,
@@ -528,23 +638,23 @@ class _Stage:
     ) -> _StageOutcome:
         """Damped least squares from ``q0`` (reduced coordinates), see the module doc.
 
-        ``resume``: ``q0`` is this stage's previous solution, whose kinematics (and Jacobian, if it
-        was computed) are reused instead of recomputed: a warm-started frame costs one Jacobian and
-        one forward kinematics per step.
+        ``resume``: start from this stage's previous solution (``q0`` may then be None), whose
+        kinematics (the placements snapshot, and the joint Jacobian left in this stage's data) are
+        reused instead of recomputed: a warm-started frame costs one kinematics evaluation per step.
         """
         row_w, w = weights
         lo, hi = self.lower, self.upper
-        data = self.data
-        last = self._last
-        if resume and last is not None:  # q0 is last[0]: the caller passes back this stage's solution
-            q, pos, rot, jac = last
+        kin, A = self.kin, self._A
+        self._target_map(target_p, target_rt, A)
+        if resume and self._last is not None:  # data is still at the last solution
+            q, x = self._last
         else:
             q = np.minimum(np.maximum(q0, lo), hi)
-            pos, rot = self._kinematics(data, q)
-            jac = None
+            kin.compute(q)
+            x = kin.placements()
         errors, weighted = self._errors, self._weighted
-        e_p, pe2, theta, aux = errors(pos, rot, target_p, target_rt)
-        eye = self._eye
+        z, c, pe2, s, theta = errors(x, A)
+        nv = self.nv
         tol_p2 = (tolerance_scale * config.position_tolerance) ** 2
         tol_a = tolerance_scale * config.angle_tolerance
         chk = self._check
@@ -559,7 +669,7 @@ class _Stage:
         stalled = rejected = steps = 0
         at_q = True  # data holds the kinematics of q (not of a rejected trial)
         success = within(pe2, theta)
-        r = None
+        r = jac = None
         cost = 0.0
         while (
             not success
@@ -568,59 +678,39 @@ class _Stage:
             and rejected < config.max_rejections
         ):
             if r is None:  # the weighted residual is only needed to take a step
-                r = weighted(e_p, theta, aux, w)
-                cost = float(np.vdot(r, r))
-            if jac is None:
-                if not at_q:
-                    pin.forwardKinematics(self.model, data, q)
-                    at_q = True
-                jac = self._jacobian(data, row_w)
+                r = weighted(z, c, s, theta, w, x, target_rt)
+                cost = float(r @ r)
+            if jac is None:  # only after an accepted step (or at the start): data is at q
+                jac = self._jacobian(z, target_p, kin.J, row_w)
             hess = jac.T @ jac
-            hess += (mu * cost + config.damping) * eye
-            grad = jac.T @ r.ravel()
-            q_free = q - _solve_spd(hess, grad)
+            lam = mu * cost + config.damping
+            hess.ravel()[:: nv + 1] += lam
+            grad = jac.T @ r
+            dq = _solve_spd(hess, grad)
+            q_free = q - dq
             q_new = np.minimum(np.maximum(q_free, lo), hi)
-            clamped = (q_new != q_free).any()
+            clamped = q_new.tolist() != q_free.tolist()  # faster than numpy for a dozen values
             if config.limit_resolve and clamped:
                 q_new = self._bounded_step(q, q_free, hess, grad)
-            elif stalled + 1 >= config.stall_patience and mu <= config.damping_gain:
+            elif not clamped and stalled + 1 >= config.stall_patience and mu <= config.damping_gain:
                 # Predicted decrease of |r|^2 by the linear model, |r|^2 - |r - J dq|^2: when even
                 # the model promises less than stall_ratio for a free, lightly damped step, the
-                # step would stall: stop without spending a kinematics evaluation on it.
-                dq = q - q_new
-                j_dq = jac @ dq
-                if 2.0 * float(grad @ dq) - float(j_dq @ j_dq) < config.stall_ratio * cost:
+                # step would stall: stop without spending a kinematics evaluation on it. With
+                # (J^T J + lambda I) dq = J^T r = g it is 2 g.dq - |J dq|^2 = g.dq + lambda |dq|^2.
+                if float(dq @ (grad + lam * dq)) < config.stall_ratio * cost:
                     break
             steps += 1
-            n_pos, n_rot = self._kinematics(data, q_new)
-            n_e_p, n_pe2, n_theta, n_aux = errors(n_pos, n_rot, target_p, target_rt)
+            kin.compute(q_new)
+            n_x = kin.placements()
+            n_z, n_c, n_pe2, n_s, n_theta = errors(n_x, A)
             if within(n_pe2, n_theta):  # success: take it (the previous iterate was not within)
-                q, pos, rot, pe2, theta, jac, at_q, success = (
-                    q_new,
-                    n_pos,
-                    n_rot,
-                    n_pe2,
-                    n_theta,
-                    None,
-                    True,
-                    True,
-                )
+                q, x, pe2, theta, at_q, success = q_new, n_x, n_pe2, n_theta, True, True
                 break
-            n_r = weighted(n_e_p, n_theta, n_aux, w)
-            n_cost = float(np.vdot(n_r, n_r))
+            n_r = weighted(n_z, n_c, n_s, n_theta, w, n_x, target_rt)
+            n_cost = float(n_r @ n_r)
             if n_cost < cost:
                 stalled = stalled + 1 if cost - n_cost < config.stall_ratio * cost else 0
-                q, pos, rot, e_p, pe2, theta, aux, r, cost = (
-                    q_new,
-                    n_pos,
-                    n_rot,
-                    n_e_p,
-                    n_pe2,
-                    n_theta,
-                    n_aux,
-                    n_r,
-                    n_cost,
-                )
+                q, x, z, c, pe2, s, theta, r, cost = q_new, n_x, n_z, n_c, n_pe2, n_s, n_theta, n_r, n_cost
                 jac = None
                 mu = max(mu * 0.3, mu_min)
                 at_q = True
@@ -629,9 +719,9 @@ class _Stage:
                 rejected += 1
                 mu *= 10.0
                 at_q = False
-        if not at_q:  # leave data at the returned q (stage 2 reads the torso placement from it)
-            pin.forwardKinematics(self.model, data, q)
-        self._last = (q, pos, rot, jac)
+        if not at_q:  # leave data at the returned q (resume, and stage 2 reads the torso from it)
+            kin.compute(q)
+        self._last = (q, x)
         return _StageOutcome(q, np.sqrt(pe2), theta, steps, success)
 
 
@@ -756,13 +846,82 @@ class _Solver:
             self._q = res.q
         return res
 
-    def _score(self, res: CLIKResult) -> float:
-        """Worst keypoint error relative to the tolerances (<= 1: converged)."""
+    def solve_cold(self, targets: np.ndarray, tries: int = 32, seed: int | None = None) -> CLIKResult:
+        """Put the robot into an arbitrary pose with no previous solution to start from (the first
+        frame of a sequence): a robust, slower :meth:`solve` (a few ms to a few tens of ms).
+
+        A cold solve from the rest configuration ends in a local minimum (joint limits, elbow and
+        wrist branches) on a large share of poses far from rest. This starts from rest and, while
+        the result has not converged, solves again from random configurations within the limits
+        (at most ``tries`` more, seeded by ``seed``, default ``config.seed``). In the two-stage
+        solver the torso is settled first and then kept: with it locked the two arms share no joint
+        and their residuals add up, so each arm keeps its own best attempt (a try only has to fix
+        the arm that is still wrong, instead of getting both right at once) and the result is the
+        two best arms together, solved once more from there. The returned result counts the
+        iterations of every try; afterwards the solver is warm-started from it, so the sequence
+        can be tracked with :meth:`solve`. Targets as for :meth:`solve`.
+        """
+        p_w, rt_w = self.world_targets(targets)
+        rng = np.random.default_rng(self.config.seed if seed is None else seed)
+        res = top = self._solve_once(p_w, rt_w, self.robot.q_rest, False)
+        total = res.iterations
+        # Blocks of joints whose keypoint errors do not depend on each other once the first block
+        # (the torso) is settled, with their keypoint rows; one block for the single-stage solver.
+        blocks = self._cold_blocks()
+        best = [(self._score(res, kp), res.q[idx].copy()) for idx, kp in blocks]
+        first_tries = 0  # tries spent on the first block; it gets a quarter, then keeps its best
+        for _ in range(tries):
+            if res.converged or all(score <= 1.0 for score, _ in best):
+                break
+            q = res.q.copy()
+            first = len(blocks) > 1 and best[0][0] > 1.0 and first_tries < max(1, tries // 4)
+            first_tries += first
+            for b, (idx, _) in enumerate(blocks):
+                if b == 0 and first:
+                    q[idx] = rng.uniform(*self._limits(idx))
+                elif best[b][0] <= 1.0 or (b == 0 and len(blocks) > 1):
+                    q[idx] = best[b][1]  # a settled block starts where it converged: no step
+                elif not first:  # the others wait until the first block is settled
+                    q[idx] = rng.uniform(*self._limits(idx))
+            res = self._solve_once(p_w, rt_w, q, False)
+            total += res.iterations
+            for b, (idx, kp) in enumerate(blocks):
+                score = self._score(res, kp)
+                if score < best[b][0]:
+                    best[b] = (score, res.q[idx].copy())
+            if self._score(res) < self._score(top):
+                top = res
+        if not res.converged and len(blocks) > 1:  # the best blocks together
+            q = res.q.copy()
+            for (_, q_b), (idx, _) in zip(best, blocks, strict=True):
+                q[idx] = q_b
+            res = self._solve_once(p_w, rt_w, q, False)
+            total += res.iterations
+        if self._score(top) < self._score(res):
+            res = top
+            for stage in self.stages:  # the warm caches hold the last try, not this one
+                stage._last = None
+        res.iterations = total
+        if self.warm_start:
+            self._q = res.q
+        return res
+
+    def _cold_blocks(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(joint indices, keypoint rows) of the blocks :meth:`solve_cold` settles one by one."""
+        idx = self._actuated
+        return [(idx, np.arange(NUM_KEYPOINTS))]
+
+    def _limits(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _finite_limits(self.robot.lower[idx], self.robot.upper[idx])
+
+    def _score(self, res: CLIKResult, keypoints: np.ndarray | None = None) -> float:
+        """Worst keypoint error relative to the tolerances (<= 1: converged), over all keypoints or
+        the rows ``keypoints``."""
         cfg = self.config
-        return max(
-            float(res.position_error.max()) / cfg.position_tolerance,
-            float(res.angle_error.max()) / cfg.angle_tolerance,
-        )
+        pe, ang = res.position_error, res.angle_error
+        if keypoints is not None:
+            pe, ang = pe[keypoints], ang[keypoints]
+        return max(float(pe.max()) / cfg.position_tolerance, float(ang.max()) / cfg.angle_tolerance)
 
     def _solve_once(self, p_w: np.ndarray, rt_w: np.ndarray, q0: np.ndarray, resume: bool) -> CLIKResult:
         raise NotImplementedError
@@ -787,20 +946,28 @@ class TwoStageCLIK(_Solver):
     def __init__(self, robot: RobotModel | str, config: CLIKConfig | None = None, warm_start: bool = True):
         super().__init__(robot, config, warm_start)
         torso, arms = self.stages
-        # The JOINT frame Pinocchio keeps for each joint: its placement is oMi of that joint.
-        self._anchor_frames = [
-            torso.model.getFrameId(name, pin.FrameType.JOINT) for name in arms.anchor_names
-        ]
+        self._anchor_joints = [torso.model.getJointId(name) for name in arms.anchor_names]
+        self._index = np.concatenate((torso.full_index, arms.full_index))
+
+    def _cold_blocks(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The torso with the torso keypoints, then each arm with the keypoints its joints move (with
+        the torso locked no keypoint depends on both arms)."""
+        torso, arms = self.stages
+        robot = self.robot
+        # The torso keypoints its joints move (not the pelvis, the base: its error is no one's to fix).
+        blocks = [(robot.group_indices("torso"), torso.keypoint_ids[torso.movable])]
+        k = len(arms.keypoints)
+        moved = arms._support.reshape(2, k, 3, arms.nv)[:, :, 0].any(axis=0)  # (K, nv) pos or rot row
+        for g in ARM_GROUPS:
+            cols = np.isin(arms.full_index, robot.group_indices(g))
+            blocks.append((robot.group_indices(g), arms.keypoint_ids[moved[:, cols].any(axis=1)]))
+        return blocks
 
     def _corrections(self, torso_data: pin.Data) -> list[np.ndarray]:
         """``C_a = oMi_a(q_torso) oMi_a(q_rest)^-1`` (4x4) per anchor, from stage-1 kinematics."""
-        model = self.stages[0].model
-        upd = pin.updateFramePlacement
+        oMi = torso_data.oMi
         rest = self.stages[1].anchor_rest_inv
-        return [
-            upd(model, torso_data, f).homogeneous @ rest_inv
-            for f, rest_inv in zip(self._anchor_frames, rest, strict=True)
-        ]
+        return [oMi[j].homogeneous @ rest_inv for j, rest_inv in zip(self._anchor_joints, rest, strict=True)]
 
     def arm_targets(
         self, p_world: np.ndarray, r_world_t: np.ndarray, q: np.ndarray
@@ -816,7 +983,7 @@ class TwoStageCLIK(_Solver):
         torso, arms = self.stages
         tp, trt = torso.stage_targets(p_w, rt_w)
         s1 = torso.solve(
-            q0[torso.full_index],
+            torso.start(q0, resume),
             tp,
             trt,
             self.config,
@@ -825,10 +992,9 @@ class TwoStageCLIK(_Solver):
             self.config.torso_tolerance_scale,
         )
         ap, art = arms.stage_targets(p_w, rt_w, self._corrections(torso.data))  # data is left at s1.q
-        s2 = arms.solve(q0[arms.full_index], ap, art, self.config, self._weights[1], resume)
+        s2 = arms.solve(arms.start(q0, resume), ap, art, self.config, self._weights[1], resume)
         q = self.robot.q_rest.copy()
-        q[torso.full_index] = s1.q
-        q[arms.full_index] = s2.q
+        q[self._index] = np.concatenate((s1.q, s2.q))
         # TORSO_KEYPOINTS + ARM_KEYPOINTS is KEYPOINTS order (checked at import).
         pe = np.concatenate((s1.position_error, s2.position_error))
         ang = np.concatenate((s1.angle_error, s2.angle_error))
@@ -844,7 +1010,7 @@ class SingleStageCLIK(_Solver):
     def _solve_once(self, p_w: np.ndarray, rt_w: np.ndarray, q0: np.ndarray, resume: bool) -> CLIKResult:
         (stage,) = self.stages
         tp, trt = stage.stage_targets(p_w, rt_w)
-        s = stage.solve(q0[stage.full_index], tp, trt, self.config, self._weights[0], resume)
+        s = stage.solve(stage.start(q0, resume), tp, trt, self.config, self._weights[0], resume)
         q = self.robot.q_rest.copy()
         q[stage.full_index] = s.q
         return self._finish(q, s.position_error, s.angle_error, (s.steps,))
