@@ -14,7 +14,8 @@ Not a test. Measured in one run on this machine:
                          as tensors, embeddings looked up by task index), as a ratio against lerobot-train.
 * ratios against the paper's 0.0207 s per generated pose (HuBE, arXiv 2508.19002) measured on their
   machine: ``paper_ratio = 0.0207 s / ours`` (how many times faster than the paper's figure).
-* ``closed_loop``        reserved for the policy + CLIK step on a robot (see :func:`closed_loop_step`).
+* ``closed_loop``        the whole closed-loop step on G1 (FK -> policy -> two-stage CLIK), as a ratio
+                         against the CLIK-only step in the same run (:func:`closed_loop_step`).
 
     python bench/policy.py                  # both backbones + a lerobot-train run (about 2 min)
     python bench/policy.py --skip-train --json
@@ -202,12 +203,44 @@ def bench_in_memory_train(dataset, backbone: str, steps: int, batch_size: int) -
     }
 
 
-def closed_loop_step(robot: str = "g1") -> dict | None:
-    """Reserved: policy + two-stage CLIK + FK per step on ``robot`` (added with the closed-loop runner).
+def closed_loop_step(robot: str = "g1", frames: int = 300, repeats: int = 3) -> dict:
+    """The whole closed-loop step on ``robot`` (FK -> MLP policy -> two-stage CLIK), against the
+    CLIK-only step (the same loop proposing the reference pose itself), in the same run.
 
-    Should return ``{"step_ms": ..., "clik_only_ms": ..., "ratio_vs_clik": ...}``; ``None`` until then.
+    The reference is a feasible smooth joint trajectory's FK (30 fps), so every method tracks the same
+    targets; latency does not depend on the weights, so a fresh MLP policy is timed.
     """
-    return None
+    from lerobot_hube.evaluation.rollout import policy_proposer, reference_oracle, run_closed_loop
+    from lerobot_hube.policies.hube import HubeConfig, HubePolicy
+    from lerobot_hube.robots.clik import TwoStageCLIK, smooth_joint_trajectory
+    from lerobot_hube.robots.model import load_robot
+
+    model = load_robot(robot)
+    reference = model.keypoint_trajectory(smooth_joint_trajectory(model, frames, np.random.default_rng(0)))
+    policy = HubePolicy(HubeConfig(device="cpu", backbone="mlp")).eval()
+    task = "You wave at a friend across the street."
+    solver = TwoStageCLIK(model)
+    step, clik_only, policy_ms, clik_ms = [], [], [], []
+    for _ in range(repeats):  # alternate the two loops so a varying load hits both alike
+        r = run_closed_loop(policy_proposer(policy), model, reference, task, lookahead=1, solver=solver)
+        o = run_closed_loop(reference_oracle(reference, 1), model, reference, task, lookahead=1, solver=solver)
+        step.append(r.step_ms)
+        policy_ms.append(r.proposer_ms)
+        clik_ms.append(r.clik_ms)
+        clik_only.append(o.step_ms)
+    step_med = float(np.median(np.concatenate(step)))
+    clik_only_med = float(np.median(np.concatenate(clik_only)))
+    return {
+        "robot": robot,
+        "frames": frames * repeats,
+        "step_ms": step_med,
+        "step_p90_ms": float(np.percentile(np.concatenate(step), 90)),
+        "policy_ms": float(np.median(np.concatenate(policy_ms))),
+        "clik_in_step_ms": float(np.median(np.concatenate(clik_ms))),
+        "clik_only_step_ms": clik_only_med,
+        "step_vs_clik_only": step_med / clik_only_med,
+        "paper_ratio_step": PAPER_S_PER_POSE * 1e3 / step_med,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -265,7 +298,12 @@ def main(argv: list[str] | None = None) -> int:
             f"in-memory trainer {m['samples_per_s']:,.0f} samples/s "
             f"(x{result['in_memory_vs_lerobot_train']:.1f}); bare step {result['mlp']['train_step_per_s']:,.0f}"
         )
-    result["closed_loop"] = closed_loop_step()
+    cl = result["closed_loop"] = closed_loop_step()
+    print(
+        f"closed loop  {cl['robot']}: step {cl['step_ms']:.3f} ms median (p90 {cl['step_p90_ms']:.3f}; policy "
+        f"{cl['policy_ms']:.3f} + CLIK {cl['clik_in_step_ms']:.3f}), CLIK-only step {cl['clik_only_step_ms']:.3f} ms "
+        f"(x{cl['step_vs_clik_only']:.2f}); x{cl['paper_ratio_step']:.0f} faster than the paper's 0.0207 s per pose"
+    )
     if args.json:
         print(json.dumps(result))
     return 0

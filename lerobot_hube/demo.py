@@ -53,6 +53,16 @@ def train_command(dataset_root: Path, output_dir: Path, episodes: list[int], *, 
     ]
 
 
+def compare_to_hold(methods: dict) -> dict:
+    """The issue's acceptance check, recorded in metrics.json: HuBE beats "hold the current pose" on
+    H-S MPJPE (human-likeness of the whole pose) and on E-A MPJPE (reaching the goal)."""
+    out = {}
+    for name in ("MPJPE H-S", "MPJPE E-A"):
+        hube, hold = methods["hube"]["executed"][name], methods["hold"]["executed"][name]
+        out[name] = {"hube": hube, "hold": hold, "better": hube < hold}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lerobot_hube.demo", description=__doc__.split("\n")[0])
     parser.add_argument("--out", default="outputs/demo", help="output folder (replaced on each run)")
@@ -90,6 +100,12 @@ def main(argv: list[str] | None = None) -> int:
     payload["checkpoint"] = str(checkpoint.relative_to(out))
     payload["train"] = {"backbone": args.backbone, "steps": args.steps, "batch_size": args.batch_size, "seed": args.seed}
     payload["demo_seconds"] = round(time.perf_counter() - t0, 1)
+    payload["hube_vs_hold"] = verdict = compare_to_hold(payload["methods"])
+    print("\nHuBE against holding the current pose (executed poses, test split): " + ", ".join(
+        f"{name} {v['hube'] * scale:.1f} vs {v['hold'] * scale:.1f} {unit} ({'better' if v['better'] else 'WORSE'})"
+        for name, v in verdict.items()
+        for scale, unit in [((1e3, "mm") if "MPJPE" in name else (1.0, "rad"))]
+    ))
     (out / "metrics.json").write_text(json.dumps(payload, indent=2) + "\n")
     print(f"\nwrote {out}/: dataset/, {payload['checkpoint']}/, metrics.json, "
           + ", ".join(payload.get("pictures", [])) + f"  ({payload['demo_seconds']} s)")

@@ -116,3 +116,30 @@ def test_closed_loop_rejects_bad_proposals(g1_reference):
         run_closed_loop(nan_proposer, "g1", g1_reference[:6], "wave", lookahead=1)
     with pytest.raises(ValueError, match="lookahead"):
         run_closed_loop(hold_pose, "g1", g1_reference[:3], "wave", lookahead=3)
+
+
+def test_policy_in_the_closed_loop_matches_predict_poses(g1_reference):
+    """The runner's per-step fast path (embedding cached per sentence, network called directly) gives
+    what the public ``predict_poses`` gives, and a HuBE policy drives G1 through the loop."""
+    import torch
+
+    import lerobot_policy_hube  # noqa: F401
+    from lerobot_hube.evaluation.rollout import policy_proposer
+    from lerobot_hube.policies.hube import HubeConfig, HubePolicy
+    from lerobot_hube.skeleton import END_EFFECTOR_INDICES
+
+    torch.manual_seed(0)
+    policy = HubePolicy(HubeConfig(device="cpu")).eval()
+    torch.nn.init.normal_(policy.model.head.weight, std=0.05)  # make the network's output matter
+    task = "You wave at a friend across the street."
+    state, goal = g1_reference[0], g1_reference[3][list(END_EFFECTOR_INDICES)]
+    fast = policy_proposer(policy)(state, goal, task)
+    slow = policy.predict_poses(state[None], goal[None], [task])[0]
+    np.testing.assert_allclose(fast, slow, atol=1e-5)
+    assert np.abs(fast - state).max() > 1e-3  # the network moved something
+
+    g1 = load_robot("g1")
+    run = run_closed_loop(policy_proposer(policy), g1, g1_reference[:8], task, lookahead=1, method="hube")
+    assert run.executed.shape == (7, 11, 7)
+    assert np.all(run.joints >= g1.lower - 1e-12) and np.all(run.joints <= g1.upper + 1e-12)
+    np.testing.assert_allclose(np.linalg.norm(run.proposed[..., 3:], axis=-1), 1.0, atol=1e-5)

@@ -56,12 +56,11 @@ class Rollout:
     clik_converged: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
-def start_configuration(robot: RobotModel, solver: TwoStageCLIK, first: np.ndarray) -> np.ndarray:
-    """Joints that put the robot in the reference's first pose (cold CLIK from rest, then refined)."""
+def start_configuration(solver: TwoStageCLIK, first: np.ndarray) -> np.ndarray:
+    """Joints that put the robot in the reference's first pose: a cold solve from rest with seeded
+    random restarts (``solve_cold``: a plain cold solve falls into local minima on 20-60% of poses)."""
     solver.reset()
-    q = robot.q_rest
-    for _ in range(3):  # a cold start can stall early; restarting from its own answer refines it
-        q = solver.solve(first, q_init=q).q
+    q = solver.solve_cold(first, seed=0).q
     solver.reset()
     return q
 
@@ -88,7 +87,7 @@ def run_closed_loop(
     if lookahead < 1:
         raise ValueError(f"lookahead must be >= 1 frame, got {lookahead}")
     solver = solver or TwoStageCLIK(robot)
-    q = start_configuration(robot, solver, reference[0])
+    q = start_configuration(solver, reference[0])
     steps = len(reference) - lookahead
     data = robot.model.createData()
     proposed = np.empty((steps, NUM_KEYPOINTS, 7))
@@ -154,10 +153,29 @@ def reference_oracle(reference: np.ndarray, lookahead: int) -> PoseProposer:
 
 
 def policy_proposer(policy) -> PoseProposer:
-    """Wrap a loaded HubePolicy (``predict_poses``) as a proposer for one robot at a time."""
+    """Wrap a loaded HubePolicy as a proposer for one robot at a time.
+
+    The situation sentence is constant along a clip, so its embedding is computed once per sentence by
+    the checkpoint's own preprocessor; each step then calls the network directly on (state, goal,
+    embedding). That is what ``predict_poses`` computes (HuBE keeps LeRobot's normalisers at IDENTITY,
+    checked by its config), without running the processor pipelines every step.
+    """
+    import torch
+
+    from lerobot_hube.policies.hube import OBS_GOAL, OBS_SITUATION_EMBEDDING
+
+    embeddings: dict[str, object] = {}
+    device = next(policy.parameters()).device
 
     def propose(state: np.ndarray, goal: np.ndarray, task: str) -> np.ndarray:
-        return policy.predict_poses(state[None], goal[None], [task])[0]
+        st = torch.as_tensor(state.reshape(1, -1), dtype=torch.float32, device=device)
+        gl = torch.as_tensor(goal.reshape(1, -1), dtype=torch.float32, device=device)
+        if policy.config.use_situation and task not in embeddings:
+            pre, _ = policy.processors()
+            embeddings[task] = pre({"observation.state": st, OBS_GOAL: gl, "task": [task]})[OBS_SITUATION_EMBEDDING]
+        with torch.no_grad():
+            world, _, _ = policy.model(st, gl, embeddings.get(task))
+        return world[0].double().cpu().numpy()
 
     return propose
 
