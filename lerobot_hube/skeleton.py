@@ -216,37 +216,33 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:
-    """Sign-canonical unit xyzw quaternions from rotation matrices (..., 3, 3) (Shepperd's method)."""
+    """Sign-canonical unit xyzw quaternions from rotation matrices (..., 3, 3).
+
+    Branch-free Shepperd: the four candidates, each computed by dividing by one of 4|w|, 4|x|, 4|y|,
+    4|z| (from the diagonal), are formed at once and the one with the largest divisor is kept, so
+    the division is always well conditioned (no Python loop: this runs in every FK call).
+    """
     m = np.asarray(m, dtype=np.float64)
-    batch = m.shape[:-2]
-    m = m.reshape(-1, 3, 3)
-    q = np.empty((m.shape[0], 4))
-    tr = np.trace(m, axis1=1, axis2=2)
-    diag = np.diagonal(m, axis1=1, axis2=2)
-    # Pick the numerically largest of (w, x, y, z) per matrix to divide by.
-    choice = np.argmax(np.concatenate((tr[:, None], diag), axis=1), axis=1)
-    for c in range(4):
-        sel = choice == c
-        if not np.any(sel):
-            continue
-        r = m[sel]
-        if c == 0:
-            s = np.sqrt(1.0 + tr[sel]) * 2.0
-            q[sel] = np.stack(
-                ((r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s),
-                axis=1,
-            )
-        else:
-            i = c - 1
-            j, k = (i + 1) % 3, (i + 2) % 3
-            s = np.sqrt(1.0 + r[:, i, i] - r[:, j, j] - r[:, k, k]) * 2.0
-            out = np.empty((r.shape[0], 4))
-            out[:, i] = 0.25 * s
-            out[:, j] = (r[:, j, i] + r[:, i, j]) / s
-            out[:, k] = (r[:, k, i] + r[:, i, k]) / s
-            out[:, 3] = (r[:, k, j] - r[:, j, k]) / s
-            q[sel] = out
-    return quat_canonical(quat_normalize(q)).reshape(*batch, 4)
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    # 4 w^2, 4 x^2, 4 y^2, 4 z^2
+    sq = np.stack((1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22), -1)
+    two_abs = np.sqrt(np.maximum(sq, 0.0))  # 2|w|, 2|x|, 2|y|, 2|z|
+    # Row i: (x, y, z, w) times 2 * two_abs[i], from the symmetric/antisymmetric parts.
+    cand = np.stack(
+        (
+            np.stack((m21 - m12, m02 - m20, m10 - m01, sq[..., 0]), -1),
+            np.stack((sq[..., 1], m10 + m01, m02 + m20, m21 - m12), -1),
+            np.stack((m10 + m01, sq[..., 2], m12 + m21, m02 - m20), -1),
+            np.stack((m20 + m02, m21 + m12, sq[..., 3], m10 - m01), -1),
+        ),
+        -2,
+    )
+    best = np.argmax(two_abs, axis=-1)[..., None, None]
+    q = np.take_along_axis(cand, np.broadcast_to(best, (*best.shape[:-2], 1, 4)), axis=-2)[..., 0, :]
+    q = q / np.take_along_axis(2.0 * two_abs, best[..., 0], axis=-1)
+    return quat_canonical(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def quat_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -38,8 +38,11 @@ def test_at_least_nine_humanoids_and_the_main_four():
 @pytest.mark.parametrize("name", ALL_ROBOTS)
 def test_rest_keypoint_orientations_are_identity(name):
     rest = load_robot(name).keypoint_poses(load_robot(name).q_rest)
-    angles = quat_angle(rest[:, 3:], IDENTITY_QUAT)
+    # |xyz| of a unit quaternion is sin(angle / 2): well conditioned near the identity, where
+    # 2 acos(w) cannot resolve angles below ~3e-8 rad in float64.
+    angles = 2.0 * np.arcsin(np.minimum(np.linalg.norm(rest[:, 3:6], axis=1), 1.0))
     assert np.all(angles < 1e-9), dict(zip(K, angles, strict=True))
+    assert np.allclose(quat_angle(rest[:, 3:], IDENTITY_QUAT), 0.0, atol=1e-7)
     assert np.allclose(rest[K["pelvis"], :3], 0.0)
 
 

@@ -30,7 +30,7 @@ from lerobot_hube.skeleton import (
     NUM_KEYPOINTS,
     BoneType,
     bone_lengths,
-    matrix_to_quat,
+    quat_canonical,
 )
 
 
@@ -159,25 +159,38 @@ class RobotModel:
         data = model.createData()
         pin.framesForwardKinematics(model, data, self.q_rest)
         self.pelvis_position = data.oMf[pos_ids[pelvis]].translation.copy()
+        # Keypoint frame = parent joint placement * fixed frame placement: the tables for that product.
+        frames = model.frames
+        pos_joints = [frames[f].parentJoint for f in pos_ids]
+        rot_joints = [frames[f].parentJoint for f in rot_ids]
+        self._kp_joints = sorted(set(pos_joints) | set(rot_joints))
+        slot = {j: i for i, j in enumerate(self._kp_joints)}
+        self._kp_pos_slot = np.array([slot[j] for j in pos_joints])
+        self._kp_rot_slot = np.array([slot[j] for j in rot_joints])
+        self._kp_pos_local = np.array([np.append(frames[f].placement.translation, 1.0) for f in pos_ids])
+        self._kp_rot_local = np.array([frames[f].placement.rotation for f in rot_ids])
 
     def keypoint_poses(self, q: np.ndarray, data: pin.Data | None = None) -> np.ndarray:
         """The 11 keypoint poses (11, 7) [xyz, qxyzw] in the pelvis frame for configuration ``q``.
 
-        Runs ``framesForwardKinematics`` on ``data`` (default: the model's own).
+        Runs ``forwardKinematics`` (joint placements only) on ``data`` (default: the model's own) and
+        composes the fixed keypoint-frame placements in numpy: this is on the closed loop's hot
+        path, where one Python call per frame placement would cost more than the kinematics.
         """
         data = self.data if data is None else data
-        pin.framesForwardKinematics(self.model, data, np.asarray(q, dtype=np.float64))
+        pin.forwardKinematics(self.model, data, np.asarray(q, dtype=np.float64))
         return self.keypoint_poses_from_data(data)
 
     def keypoint_poses_from_data(self, data: pin.Data) -> np.ndarray:
-        """Keypoint poses from frame placements already computed in ``data``."""
+        """Keypoint poses from joint placements (``data.oMi``) already computed in ``data``."""
+        placements = np.array([data.oMi[j].homogeneous for j in self._kp_joints])  # (U, 4, 4)
+        pos = np.einsum("kij,kj->ki", placements[self._kp_pos_slot], self._kp_pos_local)[:, :3]
+        rot = placements[self._kp_rot_slot, :3, :3] @ self._kp_rot_local
         out = np.empty((NUM_KEYPOINTS, 7))
-        rot = np.empty((NUM_KEYPOINTS, 3, 3))
         rb = self.base_rotation
-        for i, (pid, rid) in enumerate(zip(self.position_frame_ids, self.rotation_frame_ids, strict=True)):
-            out[i, :3] = rb.T @ (data.oMf[pid].translation - self.pelvis_position)
-            rot[i] = rb.T @ data.oMf[rid].rotation
-        out[:, 3:] = matrix_to_quat(rot)
+        out[:, :3] = (pos - self.pelvis_position) @ rb  # R_B^T (p - p_pelvis), row-wise
+        rot = rb.T @ rot
+        out[:, 3:] = quat_canonical(np.array([pin.Quaternion(r).coeffs() for r in rot]))
         return out
 
     def keypoint_trajectory(self, qs: np.ndarray) -> np.ndarray:
