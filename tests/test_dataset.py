@@ -4,6 +4,7 @@ The dataset is built once per test session (through the CLI entry point, in-proc
 folder; every check reads that one build.
 """
 
+import itertools
 import json
 import shutil
 from pathlib import Path
@@ -291,3 +292,57 @@ def test_push_to_hub_uploads_a_folder_that_reloads(built, tmp_path, monkeypatch)
     ds = LeRobotDataset("someone/hpose-mini", root=hub / "someone/hpose-mini")
     assert ds.meta.total_episodes == 26 and len(read_provenance(hub / "someone/hpose-mini")) == 26
     assert json.loads((hub / "someone/hpose-mini/meta/info.json").read_text())["fps"] == 30
+
+
+def test_split_shards_contiguous_balanced_and_non_empty():
+    from lerobot_hube.datasets_cfg.export import split_shards
+
+    assert split_shards([5, 5, 5, 5], 2) == [(0, 2), (2, 4)]
+    assert split_shards([100, 1, 1, 1], 3) == [(0, 1), (1, 2), (2, 4)]  # every shard gets an episode
+    assert split_shards([1, 1, 1, 100], 2) == [(0, 3), (3, 4)]
+    assert split_shards([3], 4) == [(0, 1)]
+    runs = split_shards(list(range(1, 40)), 5)
+    assert runs[0][0] == 0 and runs[-1][1] == 39 and all(a[1] == b[0] for a, b in itertools.pairwise(runs))
+
+
+def test_two_worker_build_equals_one_worker_build(tmp_path):
+    """`--workers 2`: shards written in two processes and merged by LeRobot's aggregate_datasets give the
+    same dataset as the one-process build: frames, indices, tasks, episode metadata and provenance."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_hube.datasets_cfg.export import RECIPE_DIR
+
+    # A small recipe: the packaged hpose-mini restricted to its val and test segments, two bodies.
+    text = (RECIPE_DIR / "hpose-mini.toml").read_text()
+    assert 'splits = ["train", "val", "test"]' in text
+    recipe = tmp_path / "recipes" / "hpose-mini-small.toml"
+    recipe.parent.mkdir()
+    recipe.write_text(text.replace('splits = ["train", "val", "test"]', 'splits = ["val", "test"]'))
+    out = tmp_path / "out"
+    one = build_dataset(recipe, root=out / "one", bodies="human,g1", progress=False)
+    rc = hube_main(["dataset", "build", "--recipe", str(recipe), "--root", str(out / "two"),
+                    "--bodies", "human,g1", "--workers", "2", "--no-progress"])  # fmt: skip
+    assert rc == 0 and one.workers == 1 and one.episodes >= 8
+    assert sorted(p.name for p in out.iterdir()) == ["one", "two"]  # no shard or temp folder left
+    d1, d2 = (LeRobotDataset(REPO_ID, root=out / n) for n in ("one", "two"))
+    t1, t2 = d1.hf_dataset.with_format("numpy"), d2.hf_dataset.with_format("numpy")
+    assert t1.column_names == t2.column_names
+    for k in t1.column_names:
+        np.testing.assert_array_equal(np.asarray(t1[k]), np.asarray(t2[k]), err_msg=k)
+    assert d1.meta.tasks.equals(d2.meta.tasks)
+    assert d1.meta.total_episodes == d2.meta.total_episodes == one.episodes
+    e1, e2 = d1.meta.episodes, d2.meta.episodes
+    for c in ("episode_index", "tasks", "length", "dataset_from_index", "dataset_to_index"):
+        assert list(e1[c]) == list(e2[c]), c
+    for key in ("observation.state", "action"):
+        for stat in ("mean", "std", "min", "max"):
+            np.testing.assert_allclose(d2.meta.stats[key][stat], d1.meta.stats[key][stat], atol=1e-9)
+    assert read_provenance(out / "one") == read_provenance(out / "two")
+    assert read_build_info(out / "one") == read_build_info(out / "two")
+    assert (
+        d2.meta.robot_type == "hpose" and d2[len(d2) - 1]["task"] == read_provenance(out / "two")[-1]["task"]
+    )
+    with pytest.raises(DatasetError, match="workers must be a positive integer"):
+        build_dataset("hpose-mini", root=tmp_path / "bad", bodies="human", workers=0, progress=False)
+    with pytest.raises(SystemExit):  # argparse: "--workers: expected a positive integer"
+        hube_main(["dataset", "build", "--workers", "0"])

@@ -13,7 +13,7 @@ from lerobot_hube.datasets_cfg import frames as fr
 from lerobot_hube.datasets_cfg.annotate import LLMAnnotator, annotate, template_sentences
 from lerobot_hube.datasets_cfg.clips import DatasetError, resample_poses, to_episode_frame
 from lerobot_hube.datasets_cfg.hpose_mini import DATA_DIR, load_hpose_mini, load_segments
-from lerobot_hube.datasets_cfg.scaling import reference_lengths, scale_bones, scale_bones_loop
+from lerobot_hube.datasets_cfg.scaling import CHUNK_FRAMES, reference_lengths, scale_bones, scale_bones_loop
 
 # A human rest pose (m): upright, facing +x, arms hanging, z up, y left.
 REST_JOINTS = {
@@ -103,6 +103,33 @@ def test_bone_scaling_sets_fixed_lengths_and_keeps_directions_and_orientations()
     np.testing.assert_array_equal(out[..., 3:], poses[..., 3:])
     np.testing.assert_array_equal(out[:, 0], poses[:, 0])
     np.testing.assert_allclose(out, scale_bones_loop(poses, target, reference_lengths(poses)), atol=1e-12)
+
+
+def test_bone_scaling_across_blocks_batches_and_out_buffers():
+    """Several cache blocks (and a ragged last one), leading batch axes, ``out=`` (also in place)."""
+    poses = np.concatenate([_random_clip(T=CHUNK_FRAMES + 4, seed=s) for s in range(2)])[
+        : 2 * CHUNK_FRAMES + 7
+    ]
+    target = np.array([0.45, 0.12, 0.1, 0.25, 0.21, 0.0, 0.1, 0.25, 0.21, 0.0])
+    ref = reference_lengths(poses)
+    expect = scale_bones_loop(poses, target, ref)
+    np.testing.assert_allclose(scale_bones(poses, target, ref), expect, atol=1e-12)
+    batched = scale_bones(poses[:-3].reshape(3, -1, 11, 7), target, ref)  # 2052 = 3 x 684 frames
+    np.testing.assert_allclose(batched.reshape(-1, 11, 7), expect[:-3], atol=1e-12)
+    buf = np.full_like(poses, np.nan)
+    assert scale_bones(poses, target, ref, out=buf) is buf
+    np.testing.assert_allclose(buf, expect, atol=1e-12)
+    inplace = poses.copy()
+    scale_bones(inplace, target, ref, out=inplace)
+    np.testing.assert_allclose(inplace, expect, atol=1e-12)
+    with pytest.raises(ValueError, match="out must be a C-contiguous float64"):
+        scale_bones(poses, target, ref, out=np.empty((len(poses), 11, 7), dtype=np.float32))
+    # a zero-length source bone stays zero; a NaN in one keypoint stays in that keypoint's subtree
+    odd = poses[:3].copy()
+    odd[0, sk.KEYPOINT_INDEX["l_elbow"], :3] = odd[0, sk.KEYPOINT_INDEX["l_shoulder"], :3]
+    odd[1, sk.KEYPOINT_INDEX["r_hand"], :3] = np.nan  # a zero bone's child: overwritten by its parent
+    odd[2, sk.KEYPOINT_INDEX["l_wrist"], :3] = np.nan
+    np.testing.assert_allclose(scale_bones(odd, target, ref), scale_bones_loop(odd, target, ref), atol=1e-12)
 
 
 def test_resample_matches_scipy_slerp_and_linear_positions():

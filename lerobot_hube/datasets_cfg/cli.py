@@ -1,7 +1,8 @@
 """`hube dataset ...`: build an HPose LeRobotDataset from a recipe, show an episode, list recipes.
 
 hube dataset build --recipe hpose-mini [--repo-id local/hpose-mini] [--root DIR] [--fps N]
-                   [--bodies all|human,g1,h1] [--source DIR] [--push-to-hub --repo-id USER/NAME]
+                   [--bodies all|human,g1,h1] [--source DIR] [--workers N]
+                   [--push-to-hub --repo-id USER/NAME]
 hube dataset show --repo-id local/hpose-mini [--root DIR] --episode N --out clip.png|clip.gif
 hube dataset recipes
 """
@@ -10,6 +11,16 @@ from __future__ import annotations
 
 import argparse
 import sys
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer (number of processes), got {text!r}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,6 +52,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="upload with LeRobot's push_to_hub (needs --repo-id USER/NAME)",
     )
     b.add_argument("--private", action="store_true", help="with --push-to-hub: create a private repo")
+    b.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="processes writing shards of episodes in parallel, merged with LeRobot's aggregate_datasets "
+        "(default 1: one process, no merge)",
+    )
     b.add_argument("--no-progress", action="store_true", help="no progress bars")
     s = sub.add_parser(
         "show", help="draw an episode as a 3D stick figure over time (human and robot body side by side)"
@@ -75,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
         report = build_dataset(
             args.recipe, repo_id=args.repo_id, root=args.root, fps=args.fps, bodies=args.bodies,
-            source_path=args.source, progress=not args.no_progress,
+            source_path=args.source, progress=not args.no_progress, workers=args.workers,
         )  # fmt: skip
         print(report.summary())
         if args.push_to_hub:

@@ -14,16 +14,25 @@ Per-episode provenance (source, clip id, base label, body, licence, split, sente
 
 Safety: the dataset is written to a temporary sibling folder and moved onto the target only when
 complete; the previous dataset (if any) is removed only after the new one is in place.
+
+Parallel builds (``workers=N``): the (clip, body) episode list, in its fixed order, is cut into N
+contiguous shards of about equal frame counts; each shard is written by its own process as a
+complete LeRobotDataset in a temporary folder, and the shards are merged in order by LeRobot's own
+``lerobot.datasets.aggregate.aggregate_datasets`` (episode, frame and task indices renumbered, stats
+aggregated). Because the shards are contiguous and in order, the merged dataset has the same
+episodes in the same order, and the same task indices (first appearance), as a one-process build.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import shutil
 import time
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from importlib.resources import files
 from pathlib import Path
@@ -162,6 +171,9 @@ class BuildReport:
     skipped_bodies: dict[str, str]
     dropped_clips: list[str]
     seconds: float
+    workers: int = 1
+    write_seconds: float = 0.0  # writing the episodes (all shards, wall clock)
+    merge_seconds: float = 0.0  # aggregating the shards (0 for a one-process build)
 
     def summary(self) -> str:
         lines = [
@@ -169,6 +181,11 @@ class BuildReport:
             f"  {self.episodes} episodes, {self.frames} frames, {self.tasks} distinct tasks, {len(self.bodies)} bodies "
             f"({', '.join(self.bodies)}) in {self.seconds:.1f} s",
         ]
+        if self.workers > 1:
+            lines.append(
+                f"  {self.workers} workers: {self.write_seconds:.1f} s writing shards, "
+                f"{self.merge_seconds:.1f} s merging (LeRobot aggregate_datasets)"
+            )
         for name, why in self.skipped_bodies.items():
             lines.append(f"  skipped body {name}: {why}")
         for c in self.dropped_clips:
@@ -184,9 +201,17 @@ def build_dataset(
     bodies: str | list[str] | None = None,
     source_path: str | Path | None = None,
     progress: bool = True,
+    workers: int = 1,
 ) -> BuildReport:
-    """Build the recipe's LeRobotDataset into ``root`` (default ``$HF_LEROBOT_HOME/<repo_id>``)."""
+    """Build the recipe's LeRobotDataset into ``root`` (default ``$HF_LEROBOT_HOME/<repo_id>``).
+
+    ``workers`` > 1 writes contiguous shards of the episode list in that many processes and merges
+    them with LeRobot's ``aggregate_datasets`` (module docstring); the result equals a one-process
+    build's episodes, frames, tasks and provenance.
+    """
     t0 = time.perf_counter()
+    if not isinstance(workers, int) or workers < 1:
+        raise DatasetError(f"workers must be a positive integer (processes writing shards), got {workers!r}")
     rec = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
     repo_id = repo_id or rec.repo_id
     fps = int(fps or rec.fps)
@@ -219,10 +244,22 @@ def build_dataset(
 
     root.parent.mkdir(parents=True, exist_ok=True)
     tmp = root.parent / f".{root.name}.building-{os.getpid()}"
-    if tmp.exists():
-        shutil.rmtree(tmp)
+    shards = root.parent / f".{root.name}.shards-{os.getpid()}"
+    for stale in (tmp, shards):
+        if stale.exists():
+            shutil.rmtree(stale)
+    jobs = [(ci, bi) for ci in range(len(prepared)) for bi in range(len(body_list))]
+    workers = min(workers, len(jobs))
+    merge_s = 0.0
     try:
-        provenance = _write(tmp, repo_id, fps, prepared, body_list, progress)
+        t_write = time.perf_counter()
+        if workers == 1:
+            provenance = _write(tmp, repo_id, fps, prepared, body_list, progress)
+            write_s = time.perf_counter() - t_write
+        else:
+            provenance, write_s, merge_s = _write_parallel(
+                tmp, shards, repo_id, fps, prepared, body_list, jobs, workers, progress
+            )
         meta = tmp / "meta"
         with open(meta / PROVENANCE_FILE, "w") as f:
             for row in provenance:
@@ -246,6 +283,8 @@ def build_dataset(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        shutil.rmtree(shards, ignore_errors=True)
     frames = sum(r["length"] for r in provenance)
     tasks = len({r["task"] for r in provenance})
     return BuildReport(
@@ -257,24 +296,130 @@ def build_dataset(
         skipped,
         dropped,
         time.perf_counter() - t0,
+        workers=workers,
+        write_seconds=write_s,
+        merge_seconds=merge_s,
     )
 
 
 def _write(
-    tmp: Path, repo_id: str, fps: int, clips: list[Clip], bodies: list[Body], progress: bool
+    tmp: Path,
+    repo_id: str,
+    fps: int,
+    clips: dict[int, Clip] | list[Clip],
+    bodies: list[Body],
+    progress: bool,
+    jobs: list[tuple[int, int]] | None = None,
+    first_index: int = 0,
 ) -> list[dict]:
+    """Write the episodes ``jobs`` ((clip, body) indices, default all) as one LeRobotDataset at ``tmp``.
+
+    Provenance rows are numbered from ``first_index`` (the episode's index in the whole build).
+    """
     import datasets
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    if jobs is None:
+        jobs = [(ci, bi) for ci in range(len(clips)) for bi in range(len(bodies))]
     # LeRobot runs a `datasets` map per episode; its bars would bury ours (one bar over episodes).
     bars = datasets.is_progress_bar_enabled()
     datasets.disable_progress_bars()
     try:
         with _no_image_embedding():
-            return _write_episodes(LeRobotDataset, tmp, repo_id, fps, clips, bodies, progress)
+            return _write_episodes(
+                LeRobotDataset, tmp, repo_id, fps, clips, bodies, jobs, first_index, progress
+            )
     finally:
         if bars:
             datasets.enable_progress_bars()
+
+
+def _write_shard(task: tuple) -> list[dict]:
+    """One worker process: a shard (contiguous run of episodes) as its own LeRobotDataset."""
+    root, repo_id, fps, clips, bodies, jobs, first_index = task
+    return _write(root, repo_id, fps, clips, bodies, False, jobs, first_index)
+
+
+def split_shards(lengths: list[int], workers: int) -> list[tuple[int, int]]:
+    """Cut episodes (frame counts, in order) into <= ``workers`` contiguous [start, stop) runs of ~equal frames.
+
+    Shard ``k`` ends at the first episode whose cumulative frame count reaches ``k/N`` of the total,
+    so every shard is non-empty and the concatenation of the shards is the original order.
+    """
+    n = len(lengths)
+    workers = max(1, min(workers, n))
+    cum = np.cumsum(lengths)
+    cuts = [0]
+    for k in range(1, workers):
+        cut = int(np.searchsorted(cum, cum[-1] * k / workers, side="left")) + 1
+        cut = min(max(cut, cuts[-1] + 1), n - (workers - k))  # non-empty on both sides
+        cuts.append(cut)
+    cuts.append(n)
+    return list(itertools.pairwise(cuts))
+
+
+def _pool_context():
+    """``fork`` where the OS has it (the workers inherit the imported LeRobot: no 5-20 s re-import each);
+    ``spawn`` elsewhere."""
+    import multiprocessing as mp
+
+    return mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+
+
+def _write_parallel(
+    tmp: Path,
+    shards: Path,
+    repo_id: str,
+    fps: int,
+    clips: list[Clip],
+    bodies: list[Body],
+    jobs: list[tuple[int, int]],
+    workers: int,
+    progress: bool,
+) -> tuple[list[dict], float, float]:
+    """Shards in ``workers`` processes under ``shards/``, merged in order into ``tmp``.
+
+    Returns the provenance (whole-build episode order), the wall-clock write and merge seconds.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    t0 = time.perf_counter()
+    # frames per episode = clip frames - 1 (the last frame has no successor), the same for every body
+    runs = split_shards([clips[ci].num_frames - 1 for ci, _ in jobs], workers)
+    shards.mkdir(parents=True)
+    tasks = []
+    for k, (a, b) in enumerate(runs):
+        part = jobs[a:b]
+        used = {ci: clips[ci] for ci in sorted({ci for ci, _ in part})}  # only what this shard needs
+        tasks.append((shards / f"shard-{k:03d}", repo_id, fps, used, bodies, part, a))
+    with (
+        ProcessPoolExecutor(max_workers=len(tasks), mp_context=_pool_context()) as pool,
+        warnings.catch_warnings(),
+    ):
+        # Python 3.12 warns on fork() from a process with several OS threads. Ours are native pools
+        # only (OpenBLAS workers, pyarrow's jemalloc background thread), which re-initialise through
+        # their pthread_atfork handlers; no Python thread holds a lock, so the children are safe.
+        warnings.filterwarnings(
+            "ignore", message=r".*use of fork\(\) may lead to deadlocks", category=DeprecationWarning
+        )
+        futures = [pool.submit(_write_shard, t) for t in tasks]
+        try:
+            results = [f.result() for f in _progress(futures, len(futures), "shards", progress)]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    t1 = time.perf_counter()
+    provenance = [row for rows in results for row in rows]
+    aggregate_datasets(
+        repo_ids=[repo_id] * len(tasks),
+        aggr_repo_id=repo_id,
+        roots=[t[0] for t in tasks],
+        aggr_root=tmp,
+    )
+    return provenance, t1 - t0, time.perf_counter() - t1
 
 
 @contextlib.contextmanager
@@ -302,20 +447,27 @@ def _no_image_embedding():
 
 
 def _write_episodes(
-    LeRobotDataset, tmp: Path, repo_id: str, fps: int, clips: list[Clip], bodies: list[Body], progress: bool
+    LeRobotDataset,
+    tmp: Path,
+    repo_id: str,
+    fps: int,
+    clips: dict[int, Clip] | list[Clip],
+    bodies: list[Body],
+    jobs: list[tuple[int, int]],
+    first_index: int,
+    progress: bool,
 ) -> list[dict]:
     ds = LeRobotDataset.create(
         repo_id, fps=fps, root=tmp, features=features(), use_videos=False, robot_type="hpose"
     )
     provenance = []
-    jobs = [(ci, bi) for ci in range(len(clips)) for bi in range(len(bodies))]
     for ci, bi in _progress(jobs, len(jobs), "episodes", progress):
         clip, body = clips[ci], bodies[bi]
         arrays = episode_arrays(apply_body(clip.poses, body))
         n = len(arrays["action"])
         # Paraphrases rotate over bodies so that every sentence of a segment is used.
         task = clip.sentences[(ci + bi) % len(clip.sentences)]
-        ep_index = len(provenance)
+        ep_index = len(provenance)  # in this dataset (a shard's own numbering in a parallel build)
         buffer = {
             "size": n,
             "task": [task] * n,
@@ -329,7 +481,7 @@ def _write_episodes(
         ds.save_episode(episode_data=buffer)
         provenance.append(
             {
-                "episode_index": ep_index, "clip_id": clip.clip_id, "source": clip.source, "source_clip": clip.source_clip,
+                "episode_index": first_index + ep_index, "clip_id": clip.clip_id, "source": clip.source, "source_clip": clip.source_clip,
                 "base_label": clip.base_label, "body": body.name, "licence": clip.licence,
                 "body_licence": body.licence, "split": clip.split, "task": task, "length": n, "fps": fps,
             }

@@ -18,7 +18,7 @@ target length ``L'_t`` depends on the bone type:
   torso reproduces it only approximately; the policy learns it);
 * zero (wrist->hand): ``x'_c = x'_p``.
 
-Everything is vectorised over frames: ten bone steps of (T, 3) array arithmetic.
+Everything is vectorised over frames (see :func:`scale_bones` for the block layout).
 :func:`scale_bones_loop` is the same algorithm one frame at a time in plain Python, the reference
 the benchmark compares against.
 """
@@ -62,54 +62,130 @@ def reference_lengths(poses: np.ndarray) -> np.ndarray:
     return np.median(bone_lengths(poses).reshape(-1, len(BONES)), axis=0)
 
 
-CHUNK_FRAMES = 2048  # frames per block: the (11, 3, chunk) working set stays in cache
+CHUNK_FRAMES = 1024  # frames per block: the block (1024 x 616 B) plus its work arrays (~0.5 MB) stay in L2
+
+# Precomputed index arrays for the kernel. Bone vectors are needed for the fixed and floating bones
+# only (a zero bone's child sits on its parent); they are stacked fixed first, then floating, so the
+# per-frame norm is one contiguous (num_fixed, frames) computation.
+_FIXED = np.flatnonzero(_TYPES == 0)
+_FLOATING = np.flatnonzero(_TYPES == 1)
+_VEC_BONES = np.concatenate((_FIXED, _FLOATING))
+_VEC_PARENT = BONE_INDEX_PAIRS[_VEC_BONES, 0]
+_VEC_CHILD = BONE_INDEX_PAIRS[_VEC_BONES, 1]
+# The walk, parents first: (parent, child, row in the stacked vectors or -1 for a zero bone).
+_VEC_ROW = {int(b): j for j, b in enumerate(_VEC_BONES)}
+_WALK = tuple((int(p), int(c), _VEC_ROW.get(b, -1)) for b, (p, c) in enumerate(BONE_INDEX_PAIRS))
 
 
-def scale_bones(poses: np.ndarray, target: np.ndarray, reference: np.ndarray | None = None) -> np.ndarray:
+def _slice_runs(children: np.ndarray, parents: np.ndarray) -> tuple[tuple[slice, slice, slice], ...]:
+    """Group the stacked bone vectors into runs whose child and parent keypoints step evenly.
+
+    Each run ``(rows, child_keypoints, parent_keypoints)`` is one sliced subtraction
+    ``vec[rows] = src[child_keypoints] - src[parent_keypoints]`` with no gather copies (a parent
+    shared by the whole run is a length-1 slice that broadcasts).
+    """
+    runs, j, n = [], 0, len(children)
+    while j < n:
+        k, dc, dp = j + 1, 0, 0
+        if k < n:
+            dc, dp = int(children[k] - children[j]), int(parents[k] - parents[j])
+            if dc > 0 and dp >= 0:
+                while k < n and children[k] - children[k - 1] == dc and parents[k] - parents[k - 1] == dp:
+                    k += 1
+            else:
+                k = j + 1
+        c0, p0 = int(children[j]), int(parents[j])
+        if k - j == 1:
+            runs.append((slice(j, k), slice(c0, c0 + 1), slice(p0, p0 + 1)))
+        else:
+            c_sl = slice(c0, int(children[k - 1]) + 1, dc)
+            p_sl = slice(p0, int(parents[k - 1]) + 1, dp) if dp > 0 else slice(p0, p0 + 1)
+            runs.append((slice(j, k), c_sl, p_sl))
+        j = k
+    return tuple(runs)
+
+
+_VEC_RUNS = _slice_runs(_VEC_CHILD, _VEC_PARENT)
+_SCATTER = tuple((k, d) for k in range(1, len(BONE_INDEX_PAIRS) + 1) for d in range(3))
+
+
+def scale_bones(
+    poses: np.ndarray,
+    target: np.ndarray,
+    reference: np.ndarray | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Bone-scale poses (..., 11, 7) to the body with bone lengths ``target`` (num_bones,) m.
 
     ``reference`` (num_bones,) is the source's floating-bone reference length (default: the median
-    over the given frames). Orientations (``[..., 3:]``) are copied unchanged.
+    over the given frames). Orientations (``[..., 3:]``) are copied unchanged. ``out``: an optional
+    C-contiguous float64 array of the poses' shape to write into (it may be ``poses`` itself).
 
-    Vectorised over frames in cache-sized blocks: each block is transposed to (keypoint, xyz, frame)
-    so every step of the bone walk is a contiguous array operation over the block's frames.
+    Vectorised over frames in cache-sized blocks. Per block: one contiguous copy of the block into
+    ``out`` (it carries the orientations and the pelvis), one gather of its positions into a
+    (keypoint, xyz, frame) work array, then every step is a contiguous operation over the block's
+    frames: the bone vectors ``x_c - x_p`` of all non-zero bones in a few sliced subtractions, the
+    fixed bones' factors ``L_body / |v|`` on a (num_fixed, frames) array, the floating bones'
+    constant ratios, the walk ``x'_c = x'_p + s v`` bone by bone, and a scatter back.
     """
     poses = np.asarray(poses, dtype=np.float64)
     if poses.shape[-2:] != (len(BONE_INDEX_PAIRS) + 1, 7):
         raise ValueError(f"poses must be (..., 11, 7), got {poses.shape}")
     target = np.asarray(target, dtype=np.float64)
     ref = reference_lengths(poses) if reference is None else np.asarray(reference, dtype=np.float64)
-    lead = poses.shape[:-2]
+    if out is None:
+        out = np.empty_like(poses, order="C")
+    elif out.shape != poses.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise ValueError(
+            f"out must be a C-contiguous float64 array of shape {poses.shape}, got {out.dtype} {out.shape}"
+        )
     flat = poses.reshape(-1, *poses.shape[-2:])
-    out = np.empty_like(flat)
+    dst = out.reshape(flat.shape)
     total = len(flat)
-    steps = [(int(p), int(c), int(k), float(target[b]), float(target[b] / max(ref[b], 1e-12)))
-             for b, ((p, c), k) in enumerate(zip(BONE_INDEX_PAIRS, _TYPES, strict=True))]  # fmt: skip
+    nf = len(_FIXED)
+    fixed_len = target[_FIXED][:, None, None]  # (num_fixed, 1, 1) m
+    ratio = (target[_FLOATING] / np.maximum(ref[_FLOATING], 1e-12))[:, None, None]
     chunk = min(CHUNK_FRAMES, max(total, 1))
-    new_buf, v_buf, n_buf = np.empty((flat.shape[1], 3, chunk)), np.empty((3, chunk)), np.empty(chunk)
+    nk = flat.shape[1]
+    src_buf = np.empty((nk, 3, chunk))
+    vec_buf, n_buf, t_buf = (
+        np.empty((len(_VEC_BONES), 3, chunk)),
+        np.empty((nf, 1, chunk)),
+        np.empty((nf, 1, chunk)),
+    )
     for s in range(0, total, chunk):
         e = min(s + chunk, total)
         m = e - s
-        src = np.ascontiguousarray(flat[s:e, :, :3].transpose(1, 2, 0))  # (11, 3, m)
-        new, v, n = new_buf[:, :, :m], v_buf[:, :m], n_buf[:m]
-        new[0] = src[0]  # the pelvis stays where it is
-        for p, c, kind, length, ratio in steps:
-            if kind == 2:  # zero length: the child sits on the parent
-                new[c] = new[p]
-                continue
-            np.subtract(src[c], src[p], out=v)
-            if kind == 0:  # fixed: unit direction times the body's length (a zero source bone stays zero)
-                np.einsum("ij,ij->j", v, v, out=n)
-                np.sqrt(n, out=n)
-                np.maximum(n, 1e-12, out=n)
-                np.divide(length, n, out=n)
-                v *= n
-            else:  # floating: the source length scaled by body / reference
-                v *= ratio
-            np.add(new[p], v, out=new[c])
-        out[s:e, :, :3] = new.transpose(2, 0, 1)
-        out[s:e, :, 3:] = flat[s:e, :, 3:]
-    return out.reshape(*lead, *poses.shape[-2:])
+        block = dst[s:e]
+        np.copyto(block, flat[s:e])
+        pos = block.transpose(1, 2, 0)[:, :3]  # (11, 3, m) view of the block (in cache now)
+        src, vec = src_buf[:, :, :m], vec_buf[:, :, :m]
+        n, t = n_buf[:, :, :m], t_buf[:, :, :m]
+        np.copyto(src, pos)
+        for rows, child, parent in _VEC_RUNS:
+            np.subtract(src[child], src[parent], out=vec[rows])
+        fixed = vec[:nf]  # fixed: unit direction times the body's length (a zero source bone stays zero)
+        np.multiply(fixed[:, 0:1], fixed[:, 0:1], out=n)
+        np.multiply(fixed[:, 1:2], fixed[:, 1:2], out=t)
+        n += t
+        np.multiply(fixed[:, 2:3], fixed[:, 2:3], out=t)
+        n += t
+        np.sqrt(n, out=n)
+        np.maximum(n, 1e-12, out=n)
+        np.divide(fixed_len, n, out=n)
+        fixed *= n
+        vec[nf:] *= ratio  # floating: the source length scaled by body / reference
+        # The walk overwrites src in place: every bone vector was taken from the source already.
+        for p, c, row in _WALK:
+            if row < 0:  # zero length: the child sits on the parent
+                src[c] = src[p]
+            else:
+                np.add(src[p], vec[row], out=src[c])
+        # Scatter back row by row: a 1-D copy per (keypoint, axis) keeps numpy's inner loop along the
+        # frames; one (10, 3, m) assignment would loop over the 3-element xyz axis (~2x slower here).
+        for k, d in _SCATTER:  # the pelvis (k = 0) stays where it is
+            pos[k, d] = src[k, d]
+    return out
 
 
 def scale_bones_loop(poses: np.ndarray, target: np.ndarray, reference: np.ndarray) -> np.ndarray:
