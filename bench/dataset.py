@@ -248,12 +248,15 @@ def estimate_hpose62m(res: dict, frames: float = 62e6, ep_len: int = 300, worker
     c = max(c_build - a / l_mini + a / ep_len, res["export_s_per_frame"])
     eff = min(res["export_parallel_efficiency_2_workers"], 1.0)
     write_h = frames * c / (workers * eff) / 3600
-    merge_frame = res["merge_s_per_episode"] / ep_len + res["merge_s_per_frame_fit"]
+    # Two measurements of the merge's per-frame cost: the three-merge fit and the two real builds.
+    # On a shared machine they can disagree several-fold; the estimate takes the larger one.
+    merge_fit = res["merge_s_per_episode"] / ep_len + res["merge_s_per_frame_fit"]
+    merge_frame = max(merge_fit, res.get("merge_s_per_frame", 0.0))
     merge_h = frames * merge_frame / 3600
     how = (f"c = c_build {c_build * 1e6:.1f} us - a {a * 1e3:.1f} ms / L_mini {l_mini:.0f} + a / {ep_len} = "
            f"{c * 1e6:.1f} us/frame; write {frames / 1e6:.0f} M * c / ({workers} * E {eff:.2f}) = {write_h:.2f} h; "
-           f"merge (serial, one aggregate_datasets over the shards) {frames / 1e6:.0f} M * (a_m / {ep_len} + b_m) "
-           f"= {frames / 1e6:.0f} M * {merge_frame * 1e6:.1f} us = {merge_h:.2f} h")  # fmt: skip
+           f"merge (serial, one aggregate_datasets over the shards) {frames / 1e6:.0f} M * max(a_m / {ep_len} + b_m "
+           f"= {merge_fit * 1e6:.1f} us, builds {res.get('merge_s_per_frame', 0.0) * 1e6:.1f} us) = {merge_h:.2f} h")  # fmt: skip
     ideal_h = frames * c / workers / 3600 + merge_h
     print(f"estimate for {frames / 1e6:.0f} M frames ({ep_len}-frame episodes) on {workers} workers: "
           f"{write_h + merge_h:.2f} h (with efficiency 1: {ideal_h:.2f} h)\n  {how}")  # fmt: skip

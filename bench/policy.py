@@ -78,7 +78,8 @@ def bench_backbone(backbone: str, repeats: int) -> dict:
         }
 
     b1 = batch(1)
-    with torch.no_grad():
+    # Inference latency as a deployed policy runs it (autograd fully off; training is timed apart).
+    with torch.inference_mode():
         out["forward_b1_ms"] = 1e3 * _timeit(
             lambda: policy.model(
                 b1["observation.state"], b1["observation.goal"], b1[OBS_SITUATION_EMBEDDING]

@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="outputs/demo", help="output folder (replaced on each run)")
     parser.add_argument("--robot", default="g1", help="robot for the closed loop (see `hube robots list`)")
     parser.add_argument("--backbone", default="mlp", choices=("mlp", "transformer"))
-    parser.add_argument("--steps", type=int, default=3000, help="lerobot-train steps")
+    parser.add_argument("--steps", type=int, default=600, help="lerobot-train steps (600 x 256 samples: about 5 min on 2 cores)")
     parser.add_argument("--batch-size", type=int, default=256)
     parser.add_argument("--lookahead", type=int, default=3, help="goal = reference head and hands this many frames ahead")
     parser.add_argument("--seed", type=int, default=1000)

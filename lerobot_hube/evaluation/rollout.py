@@ -173,7 +173,7 @@ def policy_proposer(policy) -> PoseProposer:
         if policy.config.use_situation and task not in embeddings:
             pre, _ = policy.processors()
             embeddings[task] = pre({"observation.state": st, OBS_GOAL: gl, "task": [task]})[OBS_SITUATION_EMBEDDING]
-        with torch.no_grad():
+        with torch.inference_mode():  # the output leaves torch right away: no autograd state at all
             world, _, _ = policy.model(st, gl, embeddings.get(task))
         return world[0].double().cpu().numpy()
 
