@@ -179,5 +179,6 @@ def test_lerobot_train_push_flags_upload_a_reloadable_policy(tmp_path, folder_hu
         "cc-by-4.0",
     ):
         assert needle in card, needle
-    assert "/work/" not in (repo / "config.json").read_text()
+    config = (repo / "config.json").read_text()
+    assert str(Path.home()) not in config and str(Path(__file__).resolve().parents[1]) not in config
     check_reloads(repo, "mlp")
