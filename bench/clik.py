@@ -359,11 +359,9 @@ class PinkSolver:
 # -- driver -----------------------------------------------------------------------------------------
 
 
-def _check(
-    robot: RobotModel, q: np.ndarray, target: np.ndarray, cfg: CLIKConfig, data: pin.Data
-) -> tuple[bool, float, float]:
+def _check(robot: RobotModel, q: np.ndarray, target: np.ndarray, cfg: CLIKConfig) -> tuple[bool, float, float]:
     """Success (every keypoint within tolerance), mean position error (m) and mean angle (rad)."""
-    poses = robot.keypoint_poses(q, data)
+    poses = robot.keypoint_poses(q)
     pe = np.linalg.norm(poses[:, :3] - target[:, :3], axis=1)
     ang = quat_angle(poses[:, 3:], target[:, 3:])
     ok = bool(pe.max() <= cfg.position_tolerance and ang.max() <= cfg.angle_tolerance)
@@ -411,7 +409,6 @@ def bench_robot(name: str, frames: int, trajectories: int, seed: int, methods: l
                 )
         elif m == "pink_warm":
             solvers[m] = PinkSolver(robot, cfg, lm_damping=args.peer_lm_damping, damping=args.peer_damping)
-    data = robot.model.createData()
     # Methods take turns, in an order that rotates, so that a machine shared with other work slows
     # every method alike: per trajectory (default; each method runs a whole trajectory with warm
     # caches, as a solver in a loop of its own would) or per frame (--interleave frame: every frame
@@ -439,7 +436,7 @@ def bench_robot(name: str, frames: int, trajectories: int, seed: int, methods: l
         times[m].append(time.perf_counter() - t0)
         if not record:  # a repeat: the same frame from the same start, only the time is new
             return
-        good, mean_p, mean_a = _check(robot, q, target, cfg, data)
+        good, mean_p, mean_a = _check(robot, q, target, cfg)
         ok[m] += good
         err_p[m].append(mean_p)
         err_a[m].append(mean_a)

@@ -461,3 +461,26 @@ def test_in_memory_training_learns_and_saves_a_loadable_checkpoint(tiny_dataset,
     loaded = HubePolicy.from_pretrained(folder)
     torch.testing.assert_close(loaded.state_dict(), policy.state_dict())
     assert "Training metrics" in (folder / "README.md").read_text()
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"backbone": "transformer"}, {"masked_observation_groups": ["hands", "elbows"]},
+     {"use_situation": False}, {"predict_residual": False}],
+)  # fmt: skip
+def test_step_numpy_equals_forward(overrides):
+    """The closed loop's numpy frame maths (HubeNet.step_numpy) and the torch forward are two copies of
+    the same formulas: they must agree for every architecture switch."""
+    torch.manual_seed(0)
+    policy = HubePolicy(HubeConfig(device="cpu", **overrides)).eval()
+    randomise_head(policy, seed=2)
+    batch = random_batch(np.random.default_rng(9), 6)
+    emb = batch[OBS_SITUATION_EMBEDDING] if policy.config.use_situation else None
+    with torch.inference_mode():
+        world, _, _ = policy.model(batch["observation.state"], batch["observation.goal"], emb)
+        for i in range(6):
+            one = policy.model.step_numpy(
+                batch["observation.state"][i].numpy(), batch["observation.goal"][i].numpy(),
+                None if emb is None else emb[i : i + 1],
+            )  # fmt: skip
+            np.testing.assert_allclose(one, world[i].numpy(), atol=2e-6)

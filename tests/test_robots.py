@@ -237,3 +237,27 @@ def test_cli_list_is_fast_to_import():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]", out
+
+
+@pytest.mark.parametrize("name", ALL_ROBOTS)
+def test_keypoint_poses_equal_pinocchio_frame_placements(name):
+    """The one-matmul keypoint FK against Pinocchio's own frame placements of the keypoint frames, on
+    random configurations (large rotations included: every quaternion branch is exercised)."""
+    import pinocchio as pin
+
+    from lerobot_hube.skeleton import quat_to_matrix
+
+    robot = load_robot(name)
+    data = robot.model.createData()
+    rng = np.random.default_rng(1)
+    lo, hi = np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi)
+    rb = robot.base_rotation
+    for _ in range(20):
+        q = rng.uniform(lo, hi)
+        poses = robot.keypoint_poses(q)
+        pin.framesForwardKinematics(robot.model, data, q)
+        for i, (pid, rid) in enumerate(zip(robot.position_frame_ids, robot.rotation_frame_ids, strict=True)):
+            np.testing.assert_allclose(poses[i, :3], rb.T @ (data.oMf[pid].translation - robot.pelvis_position), atol=1e-12)
+            np.testing.assert_allclose(quat_to_matrix(poses[i, 3:]), rb.T @ data.oMf[rid].rotation, atol=1e-9)
+        assert np.all(poses[:, 6] >= 0.0)
+        np.testing.assert_allclose(np.linalg.norm(poses[:, 3:], axis=1), 1.0, atol=1e-12)

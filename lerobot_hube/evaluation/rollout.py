@@ -89,14 +89,13 @@ def run_closed_loop(
     solver = solver or TwoStageCLIK(robot)
     q = start_configuration(solver, reference[0])
     steps = len(reference) - lookahead
-    data = robot.model.createData()
     proposed = np.empty((steps, NUM_KEYPOINTS, 7))
     executed = np.empty((steps, NUM_KEYPOINTS, 7))
     joints = np.empty((steps + 1, robot.nq))
     joints[0] = q
     t_prop, t_clik, t_step = np.empty(steps), np.empty(steps), np.empty(steps)
     converged = np.empty(steps, dtype=bool)
-    state = robot.keypoint_poses(q, data)
+    state = robot.keypoint_poses(q)
     ee = list(END_EFFECTOR_INDICES)
     for t in range(steps):
         t0 = time.perf_counter()
@@ -106,7 +105,7 @@ def run_closed_loop(
         result = solver.solve(proposal, q_init=q)
         t2 = time.perf_counter()
         q = result.q
-        state = robot.keypoint_poses(q, data)
+        state = robot.keypoint_poses(q)
         t3 = time.perf_counter()
         proposed[t], executed[t], joints[t + 1], converged[t] = proposal, state, q, result.converged
         t_prop[t], t_clik[t], t_step[t] = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t0) * 1e3
@@ -167,14 +166,21 @@ def policy_proposer(policy) -> PoseProposer:
     embeddings: dict[str, object] = {}
     device = next(policy.parameters()).device
 
+    on_cpu = device.type == "cpu"
+    net = policy.model
+
     def propose(state: np.ndarray, goal: np.ndarray, task: str) -> np.ndarray:
-        st = torch.as_tensor(state.reshape(1, -1), dtype=torch.float32, device=device)
-        gl = torch.as_tensor(goal.reshape(1, -1), dtype=torch.float32, device=device)
         if policy.config.use_situation and task not in embeddings:
+            st = torch.as_tensor(np.reshape(state, (1, -1)), dtype=torch.float32, device=device)
+            gl = torch.as_tensor(np.reshape(goal, (1, -1)), dtype=torch.float32, device=device)
             pre, _ = policy.processors()
             embeddings[task] = pre({"observation.state": st, OBS_GOAL: gl, "task": [task]})[OBS_SITUATION_EMBEDDING]
         with torch.inference_mode():  # the output leaves torch right away: no autograd state at all
-            world, _, _ = policy.model(st, gl, embeddings.get(task))
+            if on_cpu:  # the frame maths in numpy, the network in torch (HubeNet.step_numpy)
+                return net.step_numpy(state, goal, embeddings.get(task))
+            st = torch.as_tensor(np.reshape(state, (1, -1)), dtype=torch.float32, device=device)
+            gl = torch.as_tensor(np.reshape(goal, (1, -1)), dtype=torch.float32, device=device)
+            world, _, _ = net(st, gl, embeddings.get(task))
         return world[0].double().cpu().numpy()
 
     return propose

@@ -99,6 +99,7 @@ class RobotModel:
         self.base_rotation = pin.rpy.rpyToMatrix(*spec.base_rpy)
         self._add_keypoint_frames()
         self.data = self.model.createData()
+        self._keypoint_kinematics = KeypointKinematics(self)
 
     # -- joints ------------------------------------------------------------------------------------
     @property
@@ -159,44 +160,19 @@ class RobotModel:
         data = model.createData()
         pin.framesForwardKinematics(model, data, self.q_rest)
         self.pelvis_position = data.oMf[pos_ids[pelvis]].translation.copy()
-        # Keypoint frame = parent joint placement * fixed frame placement: the tables for that product.
-        frames = model.frames
-        pos_joints = [frames[f].parentJoint for f in pos_ids]
-        rot_joints = [frames[f].parentJoint for f in rot_ids]
-        self._kp_joints = sorted(set(pos_joints) | set(rot_joints))
-        slot = {j: i for i, j in enumerate(self._kp_joints)}
-        self._kp_pos_slot = np.array([slot[j] for j in pos_joints])
-        self._kp_rot_slot = np.array([slot[j] for j in rot_joints])
-        self._kp_pos_local = np.array([np.append(frames[f].placement.translation, 1.0) for f in pos_ids])
-        self._kp_rot_local = np.array([frames[f].placement.rotation for f in rot_ids])
 
-    def keypoint_poses(self, q: np.ndarray, data: pin.Data | None = None) -> np.ndarray:
-        """The 11 keypoint poses (11, 7) [xyz, qxyzw] in the pelvis frame for configuration ``q``.
+    def keypoint_poses(self, q: np.ndarray) -> np.ndarray:
+        """The 11 keypoint poses (11, 7) [xyz m, qxyzw with w >= 0] in the pelvis frame at ``q`` (nq,).
 
-        Runs ``forwardKinematics`` (joint placements only) on ``data`` (default: the model's own) and
-        composes the fixed keypoint-frame placements in numpy: this is on the closed loop's hot
-        path, where one Python call per frame placement would cost more than the kinematics.
+        Joint forward kinematics, then one matmul for every keypoint (:class:`KeypointKinematics`):
+        this is on the closed loop's hot path. Not thread-safe (one shared ``pin.Data``); build a
+        ``KeypointKinematics(robot)`` per thread instead.
         """
-        data = self.data if data is None else data
-        pin.forwardKinematics(self.model, data, np.asarray(q, dtype=np.float64))
-        return self.keypoint_poses_from_data(data)
-
-    def keypoint_poses_from_data(self, data: pin.Data) -> np.ndarray:
-        """Keypoint poses from joint placements (``data.oMi``) already computed in ``data``."""
-        placements = np.array([data.oMi[j].homogeneous for j in self._kp_joints])  # (U, 4, 4)
-        pos = np.einsum("kij,kj->ki", placements[self._kp_pos_slot], self._kp_pos_local)[:, :3]
-        rot = placements[self._kp_rot_slot, :3, :3] @ self._kp_rot_local
-        out = np.empty((NUM_KEYPOINTS, 7))
-        rb = self.base_rotation
-        out[:, :3] = (pos - self.pelvis_position) @ rb  # R_B^T (p - p_pelvis), row-wise
-        rot = rb.T @ rot
-        out[:, 3:] = quat_canonical(np.array([pin.Quaternion(r).coeffs() for r in rot]))
-        return out
+        return self._keypoint_kinematics(q)
 
     def keypoint_trajectory(self, qs: np.ndarray) -> np.ndarray:
         """Keypoint poses (T, 11, 7) along a joint trajectory (T, nq)."""
-        data = self.model.createData()
-        return np.stack([self.keypoint_poses(q, data) for q in np.atleast_2d(qs)])
+        return np.stack([self._keypoint_kinematics(q) for q in np.atleast_2d(qs)])
 
     def body_parameters(self) -> BodyParameters:
         rest = self.keypoint_poses(self.q_rest)
@@ -207,6 +183,108 @@ class RobotModel:
             bone_types={b.name: b.type for b in BONES},
             rest_keypoints=rest,
         )
+
+
+class KeypointKinematics:
+    """``robot.keypoint_poses(q)`` (11, 7) in a few numpy calls, for the closed loop's hot path.
+
+    A keypoint on joint ``j`` with fixed placement ``(R_o, t_o)`` has, in the pelvis frame
+    (base rotation ``R_B``, pelvis position ``p_pel``), position ``R_B^T (R_j t_o + p_j - p_pel)`` and
+    rotation ``R_B^T R_j R_o``: both *linear* in the entries of the joint placement ``(R_j, p_j)``.
+    ``data.oMi`` is one contiguous array of SE3 (rotation column-major, then translation: 12 doubles
+    per joint) that the bindings expose by reference, so one strided view reads every placement
+    (the trick of ``clik._Kinematics``; checked at construction, with a per-joint fallback) and one
+    matmul ``[x, 1] @ A`` gives all 11 positions and rotation matrices. The quaternions follow
+    Eigen's ``Quaternion(R)`` (trace branch, vectorised; a row with trace <= 0 goes through
+    ``pin.Quaternion``), sign-canonical. Same values as :meth:`RobotModel.keypoint_poses` to
+    round-off (the products are summed in another order). Not thread-safe: one per thread.
+    """
+
+    def __init__(self, robot: RobotModel):
+        model = robot.model
+        self.model = model
+        self.data = model.createData()
+        n = model.njoints
+        oMi = self.data.oMi
+        per_joint = [v for j in range(n) for v in (oMi[j].rotation.T.reshape(9), oMi[j].translation)]
+        pin.forwardKinematics(model, self.data, pin.neutral(model) + 0.1)
+        want = np.concatenate([*(np.array(v) for v in per_joint), [1.0]])
+        whole = np.lib.stride_tricks.as_strided(per_joint[0], shape=(12 * n,), strides=(8,), writeable=False)
+        self._views = [whole, np.ones(1)]
+        if not np.array_equal(self._placements(), want):
+            self._views = [*per_joint, np.ones(1)]
+            if not np.array_equal(self._placements(), want):
+                raise RuntimeError("pinocchio bindings no longer return data.oMi by reference")
+        # A (12 n + 1, 33 + 99): x[12 j + 3 c + a] = R_j[a, c], x[12 j + 9 + a] = p_j[a], x[-1] = 1.
+        frames = model.frames
+        rb, pel = robot.base_rotation, robot.pelvis_position
+        amap = np.zeros((12 * n + 1, NUM_KEYPOINTS * 12))
+        for k, (fp, fr) in enumerate(zip(robot.position_frame_ids, robot.rotation_frame_ids, strict=True)):
+            jp, t_o = frames[fp].parentJoint, frames[fp].placement.translation
+            cols = 3 * k + np.arange(3)  # position b of keypoint k
+            for a in range(3):
+                for c in range(3):
+                    amap[12 * jp + 3 * c + a, cols] += rb[a] * t_o[c]
+                amap[12 * jp + 9 + a, cols] += rb[a]
+            amap[-1, cols] = -(pel @ rb)
+            jr, r_o = frames[fr].parentJoint, frames[fr].placement.rotation
+            base = 3 * NUM_KEYPOINTS + 9 * k  # rotation entry (r, s) of keypoint k at base + 3 r + s
+            for a in range(3):
+                for c in range(3):
+                    amap[12 * jr + 3 * c + a, base : base + 9] += np.outer(rb[a], r_o[c]).ravel()
+        self._A = amap
+
+    def _placements(self) -> np.ndarray:
+        return np.concatenate(self._views)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """Keypoint poses (11, 7) [xyz m, qxyzw with w >= 0] in the pelvis frame at ``q`` (nq,)."""
+        pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=np.float64))
+        y = self._placements() @ self._A
+        m = y[3 * NUM_KEYPOINTS :].reshape(NUM_KEYPOINTS, 9)  # row-major rotation matrices
+        out = np.empty((NUM_KEYPOINTS, 7))
+        out[:, :3] = y[: 3 * NUM_KEYPOINTS].reshape(NUM_KEYPOINTS, 3)
+        # Eigen's Quaternion(R), trace > 0: w = sqrt(t + 1) / 2, (x, y, z) = (R21 - R12, ...) / (4 w).
+        trace = m[:, 0] + m[:, 4] + m[:, 8]
+        root = np.sqrt(np.maximum(trace, 0.0) + 1.0)
+        out[:, 6] = 0.5 * root
+        out[:, 3:6] = (m[:, _QUAT_PLUS] - m[:, _QUAT_MINUS]) * (0.5 / root)[:, None]
+        if min(trace.tolist()) <= 0.0:  # rotations beyond 120 degrees: Eigen's other branch
+            rows = np.flatnonzero(trace <= 0.0)
+            mr = m[rows]
+            # i = the largest diagonal entry (first on ties, as Eigen), j = i+1, k = i+2 (mod 3):
+            # q_i = sqrt(R_ii - R_jj - R_kk + 1) / 2, then w, q_j, q_k from R_kj - R_jk, R_ji + R_ij,
+            # R_ki + R_ik over 4 q_i.
+            branch = np.argmax(mr[:, _DIAGONAL], axis=1)
+            g = mr[np.arange(len(rows))[:, None], _BRANCH_GATHER[branch]]
+            root = np.sqrt(g[:, 0] - g[:, 1] - g[:, 2] + 1.0)
+            f = (0.5 / root)[:, None]
+            quat = np.empty((len(rows), 4))
+            quat[np.arange(len(rows))[:, None], _BRANCH_SLOTS[branch]] = np.column_stack(
+                (0.5 * root, (g[:, 3] - g[:, 4]) * f[:, 0], (g[:, 5:8:2] + g[:, 6:9:2]) * f)
+            )
+            out[rows, 3:] = quat_canonical(quat)
+        return out
+
+
+_QUAT_PLUS = np.array([7, 2, 3])  # R21, R02, R10 of a row-major (9,) rotation
+_QUAT_MINUS = np.array([5, 6, 1])  # R12, R20, R01
+_DIAGONAL = np.array([0, 4, 8])
+
+
+def _branch_tables() -> tuple[np.ndarray, np.ndarray]:
+    """Per Eigen branch i: flat indices of (ii, jj, kk, kj, jk, ji, ij, ki, ik) and the xyzw slots
+    of (q_i, w, q_j, q_k)."""
+    gather, slots = [], []
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        pairs = [(i, i), (j, j), (k, k), (k, j), (j, k), (j, i), (i, j), (k, i), (i, k)]
+        gather.append([3 * a + b for a, b in pairs])
+        slots.append([i, 3, j, k])
+    return np.array(gather), np.array(slots)
+
+
+_BRANCH_GATHER, _BRANCH_SLOTS = _branch_tables()
 
 
 def load_robot(name: str) -> RobotModel:

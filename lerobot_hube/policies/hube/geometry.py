@@ -24,7 +24,8 @@ def quat_mul(a: Tensor, b: Tensor) -> Tensor:
 
 
 def quat_normalize(q: Tensor, eps: float = 1e-8) -> Tensor:
-    return q / q.norm(dim=-1, keepdim=True).clamp_min(eps)
+    # linalg.vector_norm is what Tensor.norm runs, without its Python argument handling.
+    return q / torch.linalg.vector_norm(q, dim=-1, keepdim=True).clamp_min(eps)
 
 
 def geodesic_angle(a: Tensor, b: Tensor) -> Tensor:
@@ -100,3 +101,48 @@ def world_from_local(
     """Inverse of :func:`local_from_world`: R p + p0, q0 ⊗ q (sign-canonical)."""
     q = quat @ left.transpose(1, 2)
     return pos @ rot.transpose(1, 2) + p0, torch.where(q[..., 3:] < 0, -q, q)
+
+
+# ---- Whole poses at once (the network's hot path: a few ops for all 14 poses of a batch) ------------
+# A pose row (p, q) maps to a frame (p0, q0) as (p - p0) R + (0, q L): with the block matrix
+# M = diag(R, L) (7, 7) that is one batched product (x - (p0, 0)) @ M, and M itself is one product of
+# the outer square of e = (q0, 1) with a constant basis (R quadratic in q0, L linear in q0).
+
+
+def _frame_basis() -> Tensor:
+    """F (5, 5, 7, 7) with diag(R(q), L(q)) = Σ_ij e_i e_j F_ij for e = (q, 1), q unit (B, 4)."""
+    f = torch.zeros(5, 5, 7, 7, dtype=torch.float64)
+    f[:4, :4, :3, :3] = _rotation_basis()
+    f[:4, 4, 3:, 3:] = _left_basis()  # the e_i · 1 terms: L is linear in q
+    return f
+
+
+FRAME_BASIS_64 = _frame_basis().reshape(25, 49)  # (e eᵀ) flattened (B,25) @ it -> diag(R, L) (B,49)
+FRAME_BASIS = FRAME_BASIS_64.float()
+# The factor of a pose row that negates only its quaternion, and the factor that keeps it.
+QUAT_FLIP = torch.tensor([[1.0] * 3 + [-1.0] * 4, [1.0] * 7])
+
+
+def frame_block(q: Tensor, frame_basis: Tensor) -> Tensor:
+    """``diag(R, L)`` (B, 7, 7) of unit quaternions ``q`` (B, 4): R as in :func:`frame_matrices`, L likewise."""
+    b = q.shape[0]
+    e = torch.nn.functional.pad(q, (0, 1), value=1.0)
+    return torch.mm((e.unsqueeze(2) * e.unsqueeze(1)).view(b, 25), frame_basis).view(b, 7, 7)
+
+
+def normalize_pose_quats(poses: Tensor, canonical: bool, eps: float = 1e-8) -> Tensor:
+    """Poses (..., 7) with their quaternions divided by their norm (clamped at ``eps``), and with
+    ``canonical`` also sign-flipped to w >= 0 (the rule of :func:`local_from_world`)."""
+    quat = poses[..., 3:]
+    norm = torch.linalg.vector_norm(quat, dim=-1, keepdim=True).clamp_min(eps)
+    if canonical:
+        norm = torch.where(quat[..., 3:] < 0, -norm, norm)
+    return torch.cat((poses[..., :3], quat / norm), -1)
+
+
+def canonical_pose_signs(poses: Tensor, quat_flip: Tensor) -> Tensor:
+    """Poses (..., 7) with each quaternion negated where its w < 0 (positions untouched).
+
+    ``quat_flip`` is (2, 7): the row factors ``QUAT_FLIP`` (negate the quaternion) and all ones.
+    """
+    return poses * torch.where(poses[..., 6:] < 0, quat_flip[0], quat_flip[1])

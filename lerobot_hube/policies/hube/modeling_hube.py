@@ -30,6 +30,7 @@ from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor, nn
+from torch.nn import functional as F
 
 from lerobot_hube.skeleton import (
     END_EFFECTOR_INDICES,
@@ -43,14 +44,16 @@ from lerobot_hube.skeleton import (
 
 from .configuration_hube import OBS_GOAL, OBS_SITUATION_EMBEDDING, HubeConfig
 from .geometry import (
-    LEFT_BASIS,
-    ROTATION_BASIS,
+    FRAME_BASIS,
+    FRAME_BASIS_64,
+    QUAT_FLIP,
+    canonical_pose_signs,
     chordal_distance,
-    frame_matrices,
+    frame_block,
     geodesic_angle,
     local_from_world,
+    normalize_pose_quats,
     quat_normalize,
-    world_from_local,
 )
 
 PLUGIN_DISTRIBUTION = "lerobot_policy_hube"
@@ -86,6 +89,21 @@ def sample_hindsight_indices(action_is_pad: Tensor, generator: torch.Generator |
     if bool(empty.any()):
         weights[empty, 0] = 1.0
     return torch.multinomial(weights, 1, generator=generator).squeeze(1)
+
+
+def _run_mlp(mlp: nn.Sequential, h: Tensor, training: bool) -> Tensor:
+    """``mlp(h)`` for the Linear/ReLU/Dropout stacks of :func:`_mlp`, one functional call per layer
+    (the same kernels, without nn.Module call overhead: the closed loop runs batch 1)."""
+    for layer in mlp:
+        if isinstance(layer, nn.Linear):
+            h = F.linear(h, layer.weight, layer.bias)
+        elif isinstance(layer, nn.ReLU):
+            h = torch.relu(h)
+        elif isinstance(layer, nn.Dropout):
+            h = F.dropout(h, layer.p, training)
+        else:  # not built by _mlp: run the module itself
+            h = layer(h)
+    return h
 
 
 def _mlp(sizes: list[int], dropout: float = 0.0) -> nn.Sequential:
@@ -135,8 +153,21 @@ class HubeNet(nn.Module):
             else [c.position_scale] * 3 + [1.0] * 4
         )
         self.register_buffer("output_scale", torch.tensor(out_scale), persistent=False)
-        self.register_buffer("left_basis", LEFT_BASIS.clone(), persistent=False)
-        self.register_buffer("rotation_basis", ROTATION_BASIS.clone(), persistent=False)
+        # Hot-path forms of the same constants (non-persistent: the state_dict is unchanged).
+        # input_scale * input_mask in one factor (exact: the mask is 0/1).
+        self.register_buffer("input_weight", self.input_scale * self.input_mask, persistent=False)
+        # Residual base = local_in[:, base_index] * base_visible + base_hidden: each keypoint's own
+        # local pose, except the end-effectors (their goal poses, rows 11..13) and hidden keypoints
+        # (the identity); the same values as masking and then overwriting the end-effector rows.
+        base_index = torch.arange(NUM_KEYPOINTS)
+        base_index[_EE] = torch.arange(NUM_KEYPOINTS, NUM_KEYPOINTS + len(_EE))
+        base_visible, base_hidden = self.visible.clone(), self.hidden_base.clone()
+        base_visible[:, _EE], base_hidden[:, _EE] = 1.0, 0.0
+        self.register_buffer("base_index", base_index, persistent=False)
+        self.register_buffer("base_visible", base_visible, persistent=False)
+        self.register_buffer("base_hidden", base_hidden, persistent=False)
+        self.register_buffer("frame_basis", FRAME_BASIS.clone(), persistent=False)
+        self.register_buffer("quat_flip", QUAT_FLIP.clone(), persistent=False)
         self.state_goal_mlp = _mlp([n_in * POSE_DIM, c.input_dim, c.input_dim])
         self.text_mlp = _mlp([c.text_embedding_dim, c.text_dim, c.text_dim]) if c.use_situation else None
         v_dim = c.input_dim + (c.text_dim if c.use_situation else 0)
@@ -173,57 +204,117 @@ class HubeNet(nn.Module):
 
     def pelvis_frame(self, state: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``(p0 (B,1,3), R (B,3,3), L (B,4,4))`` of the current pelvis pose (keypoint 0 of ``state``)."""
-        p0 = state[:, None, :3]
-        q0 = quat_normalize(state[:, 3:7])
-        rot, left = frame_matrices(q0, self.left_basis, self.rotation_basis)
-        return p0, rot, left
+        block = frame_block(quat_normalize(state[:, 3:7]), self.frame_basis)
+        return state[:, None, :3], block[:, :3, :3], block[:, 3:, 3:]
 
     def to_local(self, frame: tuple[Tensor, Tensor, Tensor], poses: Tensor) -> Tensor:
         """Poses (B,K,7) relative to ``frame`` (positions m, sign-canonical unit quaternions)."""
         pos, quat = local_from_world(*frame, poses[..., :3], quat_normalize(poses[..., 3:]))
         return torch.cat((pos, quat), -1)
 
-    def forward(self, state: Tensor, goal: Tensor, text_embedding: Tensor | None):
-        c = self.config
-        b = state.shape[0]
-        frame = self.pelvis_frame(state)
-        poses = torch.cat((state.reshape(b, NUM_KEYPOINTS, POSE_DIM), goal.reshape(b, len(_EE), POSE_DIM)), 1)
-        local_in = self.to_local(frame, poses)  # (B, 14, 7)
-        x = local_in * self.input_scale * self.input_mask
-        v = self.state_goal_mlp(x.reshape(b, -1))
+    def _delta(self, x: Tensor, text_embedding: Tensor | None) -> Tensor:
+        """The network proper: scaled, masked local poses ``x`` (B, 14, 7) (+ text) -> Δ (B, 11, 7)."""
+        b = x.shape[0]
+        v = _run_mlp(self.state_goal_mlp, x.view(b, -1), self.training)
         t = None
         if self.text_mlp is not None:
             if text_embedding is None:
                 raise HubeInputError(
                     f"this policy uses the situation text: the batch needs {OBS_SITUATION_EMBEDDING!r}"
                 )
-            t = self.text_mlp(text_embedding)
+            t = _run_mlp(self.text_mlp, text_embedding, self.training)
             v = torch.cat((v, t), -1)
-        if c.backbone == "mlp":
-            delta = self.head(self.act(self.backbone(v))).reshape(b, NUM_KEYPOINTS, POSE_DIM)
-        else:
-            tokens = [
-                self.align(v)[:, None],
-                self.keypoint_in(x[:, :NUM_KEYPOINTS]),
-                self.goal_in(x[:, NUM_KEYPOINTS:]),
-            ]
-            if self.text_token is not None:
-                tokens.append(self.text_token(t)[:, None])
-            h = torch.cat(tokens, 1) + self.token_embed
-            h = self.norm(self.encoder(h))
-            delta = self.head(h[:, 1 : 1 + NUM_KEYPOINTS])
-        if c.predict_residual:
-            base = local_in[:, :NUM_KEYPOINTS] * self.visible + self.hidden_base
+        if self.config.backbone == "mlp":
+            h = torch.relu(_run_mlp(self.backbone, v, self.training))  # self.act
+            return F.linear(h, self.head.weight, self.head.bias).view(b, NUM_KEYPOINTS, POSE_DIM)
+        tokens = [
+            self.align(v)[:, None],
+            self.keypoint_in(x[:, :NUM_KEYPOINTS]),
+            self.goal_in(x[:, NUM_KEYPOINTS:]),
+        ]
+        if self.text_token is not None:
+            tokens.append(self.text_token(t)[:, None])
+        h = torch.cat(tokens, 1) + self.token_embed
+        h = self.norm(self.encoder(h))
+        return self.head(h[:, 1 : 1 + NUM_KEYPOINTS])
+
+    def forward(self, state: Tensor, goal: Tensor, text_embedding: Tensor | None):
+        # Batch 1 is the robot's closed loop, where every torch op costs microseconds of dispatch:
+        # the frame maths runs on whole 7-column pose rows, (x - (p0, 0)) @ diag(R, L), a few ops for
+        # all 14 poses (see geometry.frame_block). Same maths as to_local/world_from_local: the
+        # quaternions are normalised after the rotation instead of before (|q0⁻¹ ⊗ q| = |q|).
+        b = state.shape[0]
+        p0 = state[:, :3].unsqueeze(1)  # (B, 1, 3)
+        block = frame_block(quat_normalize(state[:, 3:7]), self.frame_basis)  # (B, 7, 7) diag(R, L)
+        offset = F.pad(p0, (0, 4))  # (B, 1, 7) = (p0, 0)
+        poses = torch.cat((state.reshape(b, NUM_KEYPOINTS, POSE_DIM), goal.reshape(b, len(_EE), POSE_DIM)), 1)
+        local_in = normalize_pose_quats(torch.bmm(poses - offset, block), canonical=True)  # (B, 14, 7)
+        delta = self._delta(local_in * self.input_weight, text_embedding)
+        if self.config.predict_residual:
             # The target's end-effectors are the goal (hindsight: goal = EE(s_{t+k})), so their
             # residuals start from the goal, not from the current pose: reaching the goal is the
             # default and the network spends its capacity on the rest of the body.
-            base = base.index_copy(1, self.ee_index, local_in[:, NUM_KEYPOINTS:])
+            base = torch.addcmul(self.base_hidden, local_in.index_select(1, self.base_index), self.base_visible)
         else:
             base = self.identity_base.expand(b, -1, -1)
-        pos = base[..., :3] + delta[..., :3] * self.output_scale[:3]
-        rot = quat_normalize(base[..., 3:] + delta[..., 3:] * self.output_scale[3:])
-        w_pos, w_rot = world_from_local(*frame, pos, rot)
-        return torch.cat((w_pos, w_rot), -1), torch.cat((pos, rot), -1), frame
+        local = normalize_pose_quats(torch.addcmul(base, delta, self.output_scale), canonical=False)
+        world = canonical_pose_signs(torch.baddbmm(offset, local, block.mT), self.quat_flip)
+        return world, local, (p0, block[:, :3, :3], block[:, 3:, 3:])
+
+    def step_numpy(self, state: np.ndarray, goal: np.ndarray, text_embedding: Tensor | None) -> np.ndarray:
+        """``forward(...)[0][0]`` for one sample on the CPU, for the robot's closed loop: state (11, 7)
+        or (77,), goal (3, 7) or (21,) numpy -> world poses (11, 7) float64.
+
+        The frame maths (the same formulas as :meth:`forward`) runs in float64 numpy, a few
+        microseconds per op instead of a torch dispatch each (at batch 1 those dominated the step);
+        the network (:meth:`_delta`) runs in torch on the float32 input, as in :meth:`forward`. The
+        result equals :meth:`forward`'s to float32 rounding. Call it under ``torch.inference_mode``.
+        """
+        k = self._numpy_constants()
+        s = np.asarray(state, dtype=np.float64).reshape(NUM_KEYPOINTS, POSE_DIM)
+        g = np.asarray(goal, dtype=np.float64).reshape(len(_EE), POSE_DIM)
+        q0 = s[0, 3:]
+        e = np.empty(5)
+        e[:4] = q0 / max(math.sqrt(float(q0 @ q0)), 1e-8)
+        e[4] = 1.0
+        block = (np.multiply.outer(e, e).reshape(25) @ k["frame_basis"]).reshape(POSE_DIM, POSE_DIM)
+        offset = np.zeros(POSE_DIM)
+        offset[:3] = s[0, :3]
+        local_in = (np.concatenate((s, g)) - offset) @ block  # (14, 7)
+        quat = local_in[:, 3:]
+        norm = np.maximum(np.sqrt((quat * quat) @ k["ones4"]), 1e-8)
+        quat /= np.where(quat[:, 3] < 0, -norm, norm)[:, None]
+        x = torch.from_numpy((local_in * k["input_weight"]).astype(np.float32)[None])
+        delta = self._delta(x, text_embedding)[0].numpy().astype(np.float64)
+        base = local_in[k["base_index"]] * k["base_visible"] + k["base_hidden"] if k["residual"] else k["identity"]
+        local = base + delta * k["output_scale"]
+        quat = local[:, 3:]
+        quat /= np.maximum(np.sqrt((quat * quat) @ k["ones4"]), 1e-8)[:, None]
+        world = local @ block.T + offset
+        world[world[:, 6] < 0, 3:] *= -1.0
+        return world
+
+    def _numpy_constants(self) -> dict[str, Any]:
+        """float64 numpy copies of the constant buffers used by :meth:`step_numpy` (built once)."""
+        k = self.__dict__.get("_np_constants")
+        if k is None:
+            k = {
+                name: getattr(self, name).detach().cpu().double().numpy().reshape(shape)
+                for name, shape in (
+                    ("input_weight", (NUM_KEYPOINTS + len(_EE), POSE_DIM)),
+                    ("base_visible", (NUM_KEYPOINTS, 1)),
+                    ("base_hidden", (NUM_KEYPOINTS, POSE_DIM)),
+                    ("identity_base", (NUM_KEYPOINTS, POSE_DIM)),
+                    ("output_scale", (POSE_DIM,)),
+                )
+            }
+            k["identity"] = k.pop("identity_base")
+            k["base_index"] = self.base_index.cpu().numpy()
+            k["frame_basis"] = FRAME_BASIS_64.numpy()
+            k["ones4"] = np.ones(4)
+            k["residual"] = bool(self.config.predict_residual)
+            self.__dict__["_np_constants"] = k
+        return k
 
 
 def hpose_features() -> tuple[dict[str, PolicyFeature], dict[str, PolicyFeature]]:
