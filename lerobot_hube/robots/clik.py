@@ -79,7 +79,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from lerobot_hube.robots.model import RobotModel, load_robot
+from lerobot_hube.robots.model import RobotModel, joint_placement_views, load_robot
 from lerobot_hube.robots.spec import ARM_GROUPS, RobotError
 from lerobot_hube.skeleton import KEYPOINT_INDEX, KEYPOINTS, NUM_KEYPOINTS, PoseError, validate_poses
 
@@ -190,7 +190,6 @@ def _quat_map() -> np.ndarray:
 _QUAT_MAP = _quat_map()
 _QUAT_MAP_T = _QUAT_MAP[:, [0, 3, 6, 1, 4, 7, 2, 5, 8]]
 _ONES3 = np.ones(3)
-_ONE = np.ones(1)
 _ONES4 = np.ones(4)
 # Squared-norm bounds equivalent to validate_poses' |norm - 1| <= 1e-3 (its default unit_tol).
 _UNIT_LO, _UNIT_HI = (1.0 - 1e-3) ** 2, (1.0 + 1e-3) ** 2
@@ -257,29 +256,18 @@ class _Kinematics:
     return ``data.oMi[j].rotation`` / ``.translation`` and ``data.J`` as views onto that memory, and
     ``data.oMi`` is one contiguous array of SE3 (a rotation, column-major, then a translation: 12
     doubles each), so a single strided view reads every placement: an evaluation copies them with
-    one ``np.concatenate`` (no Python call per joint or frame). The constructor checks that layout
-    against the per-joint values and otherwise falls back to one view per rotation and translation
-    (the same values, a few microseconds slower). The views do not keep ``data`` alive: this object
-    holds both.
+    one ``np.concatenate`` (no Python call per joint or frame); the views and their layout check
+    come from :func:`lerobot_hube.robots.model.joint_placement_views`, shared with the keypoint FK.
+    The views do not keep ``data`` alive: this object holds both.
     """
 
     def __init__(self, model: pin.Model):
         self.model = model
         self.data = model.createData()
-        oMi = self.data.oMi
-        n = model.njoints
-        # Eigen stores a rotation column-major: R.T is C-contiguous and its (9,) reshape is a view
-        # whose element 3c + a is R[a, c].
-        per_joint = [v for j in range(n) for v in (oMi[j].rotation.T.reshape(9), oMi[j].translation)]
+        self._views = joint_placement_views(model, self.data)
         self.J = self.data.J.reshape(6, model.nv)  # nv = 1 comes back as (6,); still a view
-        self.compute(pin.neutral(model) + 0.1)
-        want = np.concatenate([*(np.array(v) for v in per_joint), [1.0]])
-        whole = np.lib.stride_tricks.as_strided(per_joint[0], shape=(12 * n,), strides=(8,), writeable=False)
-        self._views = [whole, _ONE]
-        if not np.array_equal(self.placements(), want):
-            self._views = [*per_joint, _ONE]
-        if not (np.array_equal(self.placements(), want) and np.shares_memory(self.J, self.data.J)):
-            raise RuntimeError("pinocchio bindings no longer return data.oMi / data.J by reference")
+        if not np.shares_memory(self.J, self.data.J):
+            raise RuntimeError("pinocchio bindings no longer return data.J by reference")
 
     def compute(self, q: np.ndarray) -> None:
         """Joint placements and joint Jacobian at ``q`` (reduced coordinates, rad)."""

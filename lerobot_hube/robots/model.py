@@ -185,6 +185,27 @@ class RobotModel:
         )
 
 
+def joint_placement_views(model: pin.Model, data: pin.Data) -> list[np.ndarray]:
+    """Numpy views whose concatenation is every joint placement of ``data.oMi`` then a 1:
+    (12 njoints + 1,), joint j's rotation column-major at 12 j, its translation at 12 j + 9.
+
+    The bindings expose ``data.oMi`` by reference as one contiguous array of SE3 (12 doubles each),
+    so a single strided view reads them all after each kinematics call, with no Python call per
+    joint. The layout is checked here against the per-joint values (after a kinematics call at a
+    non-trivial configuration); if it ever differs, one view per rotation and translation is used
+    instead (the same values, slower).
+    """
+    oMi = data.oMi
+    per_joint = [v for j in range(model.njoints) for v in (oMi[j].rotation.T.reshape(9), oMi[j].translation)]
+    pin.forwardKinematics(model, data, pin.neutral(model) + 0.1)
+    want = np.concatenate([*(np.array(v) for v in per_joint), [1.0]])
+    whole = np.lib.stride_tricks.as_strided(per_joint[0], shape=(12 * model.njoints,), strides=(8,), writeable=False)
+    for views in ([whole, np.ones(1)], [*per_joint, np.ones(1)]):
+        if np.array_equal(np.concatenate(views), want):
+            return views
+    raise RuntimeError("pinocchio bindings no longer return data.oMi by reference")
+
+
 class KeypointKinematics:
     """``robot.keypoint_poses(q)`` (11, 7) in a few numpy calls, for the closed loop's hot path.
 
@@ -205,16 +226,7 @@ class KeypointKinematics:
         self.model = model
         self.data = model.createData()
         n = model.njoints
-        oMi = self.data.oMi
-        per_joint = [v for j in range(n) for v in (oMi[j].rotation.T.reshape(9), oMi[j].translation)]
-        pin.forwardKinematics(model, self.data, pin.neutral(model) + 0.1)
-        want = np.concatenate([*(np.array(v) for v in per_joint), [1.0]])
-        whole = np.lib.stride_tricks.as_strided(per_joint[0], shape=(12 * n,), strides=(8,), writeable=False)
-        self._views = [whole, np.ones(1)]
-        if not np.array_equal(self._placements(), want):
-            self._views = [*per_joint, np.ones(1)]
-            if not np.array_equal(self._placements(), want):
-                raise RuntimeError("pinocchio bindings no longer return data.oMi by reference")
+        self._views = joint_placement_views(model, self.data)
         # A (12 n + 1, 33 + 99): x[12 j + 3 c + a] = R_j[a, c], x[12 j + 9 + a] = p_j[a], x[-1] = 1.
         frames = model.frames
         rb, pel = robot.base_rotation, robot.pelvis_position
