@@ -72,6 +72,7 @@ the robot into an arbitrary first pose (random restarts, each arm keeping its be
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from functools import cache
 from typing import NamedTuple
@@ -725,7 +726,7 @@ def _stage_plans(robot_name: str, kind: str) -> tuple[_Stage, ...]:
     return (_Stage(robot, ("torso", *ARM_GROUPS), KEYPOINTS),)
 
 
-class _Solver:
+class _Solver(ABC):
     """Shared front end: input validation, target conversion, warm start and result assembly."""
 
     kind = ""
@@ -911,8 +912,9 @@ class _Solver:
             pe, ang = pe[keypoints], ang[keypoints]
         return max(float(pe.max()) / cfg.position_tolerance, float(ang.max()) / cfg.angle_tolerance)
 
+    @abstractmethod
     def _solve_once(self, p_w: np.ndarray, rt_w: np.ndarray, q0: np.ndarray, resume: bool) -> CLIKResult:
-        raise NotImplementedError
+        """One solve of world-frame targets from ``q0`` (each solver's own stages)."""
 
     def _finish(self, q: np.ndarray, pe: np.ndarray, ang: np.ndarray, iters: tuple[int, ...]) -> CLIKResult:
         cfg = self.config
