@@ -171,40 +171,9 @@ def test_human_bones_anatomical_and_robot_bones_exact(loaded):
 
 def test_show_writes_png_and_gif(built, tmp_path):
     png, gif = tmp_path / "ep.png", tmp_path / "ep.gif"
-    assert (
-        hube_main(
-            [
-                "dataset",
-                "show",
-                "--repo-id",
-                REPO_ID,
-                "--root",
-                str(built),
-                "--episode",
-                "1",
-                "--out",
-                str(png),
-            ]
-        )
-        == 0
-    )
-    assert (
-        hube_main(
-            [
-                "dataset",
-                "show",
-                "--repo-id",
-                REPO_ID,
-                "--root",
-                str(built),
-                "--episode",
-                "0",
-                "--out",
-                str(gif),
-            ]
-        )
-        == 0
-    )
+    for episode, out in (("1", png), ("0", gif)):
+        args = ["dataset", "show", "--repo-id", REPO_ID, "--root", str(built), "--episode", episode, "--out", str(out)]
+        assert hube_main(args) == 0
     import imageio.v2 as imageio
 
     img = imageio.imread(png)

@@ -328,6 +328,14 @@ def read_bvh(path: Path) -> tuple[dict[str, np.ndarray], float]:
     return glob_p, 1.0 / dt
 
 
+def _source_files(folder: Path, suffix: str) -> list[Path]:
+    """``folder`` itself if it is a file, else its ``*suffix`` files sorted; an error if there are none."""
+    paths = [folder] if folder.is_file() else sorted(folder.glob(f"*{suffix}"))
+    if not paths:
+        raise DatasetError(f"{folder}: no {suffix} file")
+    return paths
+
+
 def load_bvh(
     folder: Path,
     joint_map: dict[str, str],
@@ -340,9 +348,7 @@ def load_bvh(
     """BVH files in ``folder`` (or one file): ``joint_map`` maps the joint names of
     :func:`frames.keypoints_from_joint_positions` (pelvis, l_hip, ... r_wrist; optional spine,
     l_hand_tip, r_hand_tip) to BVH joint names; ``scale`` converts file units to metres."""
-    paths = [folder] if folder.is_file() else sorted(folder.glob("*.bvh"))
-    if not paths:
-        raise DatasetError(f"{folder}: no .bvh file")
+    paths = _source_files(folder, ".bvh")
     basis = source_basis(up, forward)
     clips = []
     for p in paths:
@@ -404,9 +410,7 @@ def load_c3d(
 ) -> list[Clip]:
     """C3D files: ``marker_map`` maps joint names (as in :func:`load_bvh`) to marker lists whose mean
     is the joint centre (e.g. ``l_elbow = ["LELB", "LIEL"]``)."""
-    paths = [folder] if folder.is_file() else sorted(folder.glob("*.c3d"))
-    if not paths:
-        raise DatasetError(f"{folder}: no .c3d file")
+    paths = _source_files(folder, ".c3d")
     basis = source_basis(up, forward)
     clips = []
     for p in paths:
